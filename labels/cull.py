@@ -1,0 +1,41 @@
+"""Scene grasp culling: a grasp whose open gripper touches other scene geometry becomes a failure."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from labels.collide import MeshCollider
+from labels.gripper import Gripper
+
+__all__ = ["collision_free_grasps"]
+
+
+def collision_free_grasps(
+    gripper: Gripper,
+    collider: MeshCollider,
+    T_world_grasps: Sequence[np.ndarray],
+    owners: Sequence[int],
+) -> list[np.ndarray]:
+    """Which grasps are free of every mesh but their own object's.
+
+    All grasps of all objects go through one broad phase (bounding boxes, numpy) and FCL only where
+    that cannot decide, so the result equals checking each grasp alone with FCL.
+
+    Args:
+        gripper: the gripper, checked fully open (the pre-grasp).
+        collider: the scene's meshes, world frame (supports included).
+        T_world_grasps: per object, ``(N_k, 4, 4)`` world-frame grasps.
+        owners: per object, its mesh index in ``collider`` (its own mesh is ignored).
+
+    Returns:
+        Per object, ``(N_k,)`` bool: True where the grasp is collision-free.
+    """
+    counts = [len(T) for T in T_world_grasps]
+    if sum(counts) == 0:
+        return [np.ones(0, dtype=bool) for _ in counts]
+    T_all = np.concatenate([np.asarray(T, dtype=np.float64).reshape(-1, 4, 4) for T in T_world_grasps])
+    exclude = np.repeat(np.asarray(owners, dtype=np.int64), counts)
+    free = ~collider.collide_boxes(gripper.collision_boxes(), T_all, exclude=exclude).any(axis=1)
+    return np.split(free, np.cumsum(counts)[:-1])

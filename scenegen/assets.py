@@ -1,0 +1,310 @@
+"""Object assets: load and check a mesh, scale it, mass properties, stable poses.
+
+An :class:`ObjectAsset` is the one core record for an object: a scaled, checked mesh (metres) with its
+physical constants. Derived values (mass properties, stable poses, FCL geometry) are computed once and
+cached on the asset.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from labels import GraspSet, bvh_model, read_grasp_file
+from scenegen.errors import MeshError
+
+__all__ = [
+    "ObjectAsset",
+    "load_mesh",
+    "check_mesh",
+    "repair_mesh",
+    "load_asset",
+    "choose_scale",
+    "MESH_SUFFIXES",
+    "SIZE_RANGE",
+    "DEFAULT_DENSITY",
+    "DEFAULT_FRICTION",
+]
+
+log = logging.getLogger(__name__)
+
+MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf")
+#: The paper's rule for random sizes: longest bounding-box side uniform in this range (m).
+SIZE_RANGE = (0.06, 0.35)
+DEFAULT_DENSITY = 150.0
+DEFAULT_FRICTION = 1.0
+
+
+@dataclass(eq=False)
+class ObjectAsset:
+    """A checked, scaled object mesh with its physical constants.
+
+    Attributes:
+        name: a short name (used as node and group name).
+        mesh: the mesh in its own frame, already scaled (m).
+        source: where it came from: a mesh path, an ACRONYM ``.h5`` path, or ``demo:<name>``.
+        scale: the factor applied to the source mesh.
+        density: kg/m^3. friction: Coulomb coefficient.
+        grasps: grasps in the object frame, if known.
+        mesh_file: for ``.h5`` sources, the mesh file the grasp file points to.
+    """
+
+    name: str
+    mesh: trimesh.Trimesh
+    source: str
+    scale: float = 1.0
+    density: float = DEFAULT_DENSITY
+    friction: float = DEFAULT_FRICTION
+    grasps: GraspSet | None = None
+    mesh_file: str | None = None
+    _cache: dict = field(default_factory=dict, repr=False)
+
+    @functools.cached_property
+    def mass_properties(self) -> dict:
+        """trimesh's mass properties at ``density``: mass (kg), volume (m^3), center_mass (3,), inertia (3,3)."""
+        m = self.mesh.copy()
+        m.density = self.density
+        props = m.mass_properties
+        return {k: np.array(getattr(props, k)) for k in ("mass", "volume", "center_mass", "inertia")}
+
+    @property
+    def mass(self) -> float:
+        """kg."""
+        return float(self.mass_properties["mass"])
+
+    @property
+    def volume(self) -> float:
+        """m^3."""
+        return float(self.mass_properties["volume"])
+
+    @property
+    def com(self) -> np.ndarray:
+        """``(3,)`` centre of mass in the object frame (m)."""
+        return np.asarray(self.mass_properties["center_mass"], dtype=np.float64)
+
+    @property
+    def inertia(self) -> np.ndarray:
+        """``(3, 3)`` inertia tensor about the COM, object-frame axes (kg m^2)."""
+        return np.asarray(self.mass_properties["inertia"], dtype=np.float64)
+
+    @functools.cached_property
+    def stable_poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """Stable resting poses from trimesh, computed once.
+
+        Returns:
+            ``(K, 4, 4)`` transforms that rest the mesh on the z = 0 plane and ``(K,)`` probabilities
+            (summing to 1). trimesh's computation is deterministic here (no COM noise, one sample).
+        """
+        T, p = trimesh.poses.compute_stable_poses(self.mesh, center_mass=self.com, sigma=0.0, n_samples=1)
+        T = np.asarray(T, dtype=np.float64)
+        p = np.asarray(p, dtype=np.float64)
+        if len(T) == 0 or p.sum() <= 0:
+            T, p = np.eye(4)[None], np.ones(1)
+        return T, p / p.sum()
+
+    @functools.cached_property
+    def hull_vertices(self) -> np.ndarray:
+        """``(V, 3)`` convex hull vertices (for resting heights)."""
+        return np.asarray(self.mesh.convex_hull.vertices, dtype=np.float64)
+
+    @functools.cached_property
+    def bvh(self):
+        """The FCL BVH of the mesh, built once."""
+        return bvh_model(self.mesh)
+
+
+def check_mesh(mesh: trimesh.Trimesh, *, where: str, keep_largest: bool = False, repair: bool = False) -> trimesh.Trimesh:
+    """Check a mesh and return it (possibly its largest body or a repaired copy).
+
+    Checks: non-empty, finite vertices, one connected component (or the largest kept, with a warning,
+    when ``keep_largest``), watertight (or repaired when ``repair``).
+
+    Raises:
+        MeshError: naming ``where`` and the problem.
+    """
+    if len(mesh.faces) == 0 or len(mesh.vertices) == 0:
+        raise MeshError(f"{where}: the mesh is empty (no faces)")
+    if not np.isfinite(mesh.vertices).all():
+        raise MeshError(f"{where}: the mesh has NaN or infinite vertex coordinates")
+    mesh = mesh.copy()
+    mesh.merge_vertices()
+    mesh.remove_unreferenced_vertices()
+    parts = mesh.split(only_watertight=False)
+    if len(parts) > 1:
+        if not keep_largest:
+            raise MeshError(f"{where}: the mesh has {len(parts)} connected components, expected 1 (use --keep-largest)")
+        areas = [p.area for p in parts]
+        mesh = parts[int(np.argmax(areas))]
+        log.warning("%s: %d connected components, kept the largest", where, len(parts))
+    if not mesh.is_watertight:
+        if not repair:
+            raise MeshError(f"{where}: the mesh is not watertight (use --repair)")
+        mesh = repair_mesh(mesh, where=where)
+    if mesh.volume <= 0:
+        mesh.invert()
+    if not mesh.volume > 0:
+        raise MeshError(f"{where}: the mesh encloses no volume")
+    return mesh
+
+
+def repair_mesh(mesh: trimesh.Trimesh, *, where: str, resolution: int = 96) -> trimesh.Trimesh:
+    """Make a mesh watertight.
+
+    First trimesh's hole filling (exact for simple holes); if that does not close the mesh, voxel
+    remeshing: the mesh is voxelised at ``resolution`` cells along its longest side, filled, and its
+    surface extracted with marching cubes (this smooths detail below one cell).
+
+    Raises:
+        MeshError: the result is still not watertight.
+    """
+    fixed = mesh.copy()
+    trimesh.repair.fix_normals(fixed)
+    trimesh.repair.fill_holes(fixed)
+    if fixed.is_watertight and fixed.body_count == 1:
+        log.info("%s: repaired by filling holes", where)
+        return fixed
+    pitch = float(mesh.extents.max()) / resolution
+    vox = mesh.voxelized(pitch).fill()
+    fixed = vox.marching_cubes
+    parts = fixed.split(only_watertight=True)
+    if not parts:
+        raise MeshError(f"{where}: repair failed, voxel remeshing gave no closed surface")
+    fixed = parts[int(np.argmax([p.volume for p in parts]))]
+    if not fixed.is_watertight:
+        raise MeshError(f"{where}: repair failed, the mesh is still not watertight")
+    log.info("%s: repaired by voxel remeshing (pitch %.4f m)", where, pitch)
+    return fixed
+
+
+def load_mesh(path: str | os.PathLike[str], *, keep_largest: bool = False, repair: bool = False) -> trimesh.Trimesh:
+    """Load and check a mesh file (OBJ, STL, PLY, OFF, GLB/GLTF); scenes are merged into one mesh.
+
+    Raises:
+        MeshError: missing or unreadable file, unknown format, or a failed check (see :func:`check_mesh`).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise MeshError(f"{path}: no such file")
+    if path.suffix.lower() not in MESH_SUFFIXES:
+        raise MeshError(f"{path}: unsupported mesh format {path.suffix!r} (use one of {', '.join(MESH_SUFFIXES)})")
+    try:
+        mesh = trimesh.load(path, force="mesh", process=True)
+    except Exception as e:  # trimesh raises many types for bad files
+        raise MeshError(f"{path}: cannot read mesh ({e.__class__.__name__}: {e})") from None
+    if not isinstance(mesh, trimesh.Trimesh):
+        raise MeshError(f"{path}: the file holds no triangle mesh")
+    return check_mesh(mesh, where=str(path), keep_largest=keep_largest, repair=repair)
+
+
+def choose_scale(
+    mesh: trimesh.Trimesh,
+    *,
+    scale: float | None = None,
+    size: float | None = None,
+    random_size: bool = False,
+    rng: np.random.Generator | None = None,
+    where: str = "mesh",
+) -> float:
+    """The scale factor for a mesh.
+
+    Args:
+        scale: an explicit factor.
+        size: target longest bounding-box side (m).
+        random_size: draw the longest side uniformly from :data:`SIZE_RANGE` (needs ``rng``).
+        (none of them): 1.0 - the mesh keeps its own units.
+
+    Raises:
+        ValueError: more than one option, or a non-positive value.
+    """
+    given = [scale is not None, size is not None, bool(random_size)]
+    if sum(given) > 1:
+        raise ValueError(f"{where}: give at most one of scale, size and random size")
+    extent = float(np.max(mesh.extents))
+    if scale is not None:
+        if not (np.isfinite(scale) and scale > 0):
+            raise ValueError(f"{where}: scale must be a positive number, got {scale}")
+        return float(scale)
+    if size is not None:
+        if not (np.isfinite(size) and size > 0):
+            raise ValueError(f"{where}: size must be a positive length in metres, got {size}")
+        return float(size) / extent
+    if random_size:
+        if rng is None:
+            raise ValueError("random size needs a numpy Generator")
+        return float(rng.uniform(*SIZE_RANGE)) / extent
+    return 1.0
+
+
+def load_asset(
+    path: str | os.PathLike[str],
+    *,
+    mesh_root: str | os.PathLike[str] | None = None,
+    scale: float | None = None,
+    size: float | None = None,
+    random_size: bool = False,
+    rng: np.random.Generator | None = None,
+    repair: bool = False,
+    keep_largest: bool = False,
+    density: float = DEFAULT_DENSITY,
+    friction: float = DEFAULT_FRICTION,
+    name: str | None = None,
+) -> ObjectAsset:
+    """Load an object from a mesh file or an ACRONYM grasp file.
+
+    An ``.h5`` grasp file brings its grasps and its scale; its ``object/file`` is resolved under
+    ``mesh_root`` (default: the folder above the grasp file's folder, the dataset's layout).
+    ``demo:<name>`` loads a built-in demo asset.
+
+    Raises:
+        MeshError, labels.GraspFileError, ValueError: bad files or options, naming the file.
+    """
+    text = str(path)
+    if text.startswith("demo:"):
+        from scenegen.demo import demo_asset
+
+        return demo_asset(text[5:], scale=scale, size=size, random_size=random_size, rng=rng)
+    path = Path(path)
+    grasps = None
+    mesh_file = None
+    file_scale = None
+    if path.suffix.lower() == ".h5":
+        gf = read_grasp_file(path)
+        if gf.object.file.startswith("demo:"):
+            from scenegen.demo import demo_mesh
+
+            mesh = demo_mesh(gf.object.file[5:])
+        else:
+            root = Path(mesh_root) if mesh_root is not None else path.resolve().parent.parent
+            mesh = load_mesh(gf.object.mesh_path(root), keep_largest=keep_largest, repair=repair)
+        grasps = gf.grasps
+        mesh_file = gf.object.file
+        file_scale = gf.object.scale
+        density, friction = gf.object.density, gf.object.friction
+    else:
+        mesh = load_mesh(path, keep_largest=keep_largest, repair=repair)
+    if file_scale is not None and scale is None and size is None and not random_size:
+        factor = file_scale
+    else:
+        factor = choose_scale(mesh, scale=scale, size=size, random_size=random_size, rng=rng, where=str(path))
+        if grasps is not None and file_scale is not None:
+            # grasps were made for the file's scale: keep them only at that scale
+            if not np.isclose(factor, file_scale):
+                log.warning("%s: rescaled away from the grasp file's scale; its grasps are dropped", path)
+                grasps = None
+    mesh.apply_scale(factor)
+    return ObjectAsset(
+        name=name or path.stem.split("_")[0],
+        mesh=mesh,
+        source=str(path),
+        scale=float(factor),
+        density=float(density),
+        friction=float(friction),
+        grasps=grasps,
+        mesh_file=mesh_file,
+    )

@@ -1,0 +1,176 @@
+"""The ``scenegen`` command line.
+
+Subcommands: ``make-scene``, ``sample-grasps``; each prints a short summary and exits non-zero with a
+one-line error (no traceback) on bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+log = logging.getLogger("scenegen")
+
+
+def _positive(kind: type = float):
+    def parse(text: str):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not (np.isfinite(v) and v > 0):
+            raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+        return v
+
+    return parse
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
+    return v
+
+
+def _add_object_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("object loading")
+    s = g.add_mutually_exclusive_group()
+    s.add_argument("--object-scale", type=_positive(), metavar="F", help="scale factor applied to object meshes")
+    s.add_argument("--object-size", type=_positive(), metavar="METRES", help="longest bounding-box side of each object")
+    s.add_argument("--random-size", action="store_true", help="longest side uniform in [0.06, 0.35] m (the paper's rule)")
+    g.add_argument("--repair", action="store_true", help="make non-watertight meshes watertight (hole filling, else voxel remeshing)")
+    g.add_argument("--keep-largest", action="store_true", help="keep the largest connected component instead of refusing")
+    g.add_argument("--mesh-root", metavar="DIR", help="root that ACRONYM object/file paths are relative to")
+
+
+def _object_options(args):
+    from scenegen.pipeline import ObjectOptions
+
+    return ObjectOptions(
+        scale=args.object_scale,
+        size=args.object_size,
+        random_size=args.random_size,
+        repair=args.repair,
+        keep_largest=args.keep_largest,
+        mesh_root=args.mesh_root,
+    )
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="scenegen", description="Physically labelled grasp datasets: objects, grasps, scenes.")
+    p.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    m = sub.add_parser("make-scene", help="place objects on a support and write the scene with its grasps")
+    m.add_argument("--support", default="demo:table", help="support mesh (default: the demo table)")
+    m.add_argument("--support-scale", type=_positive(), metavar="F", help="scale factor of the support mesh")
+    m.add_argument("--objects", nargs="+", metavar="PATH", help="mesh files, ACRONYM .h5 grasp files or demo:NAME (default: the demo objects)")
+    m.add_argument("--num-objects", type=_non_negative_int, metavar="N", help="objects to place, drawn from --objects (default: each once)")
+    _add_object_options(m)
+    m.add_argument("--placement", choices=("gaussian", "uniform"), default="gaussian")
+    m.add_argument("--gaussian-std", type=_positive(), default=0.1, metavar="METRES", help="std of the position Gaussian (default 0.1)")
+    m.add_argument("--orientation", choices=("stable", "upright"), default="stable")
+    m.add_argument("--max-attempts", type=_positive(int), default=100, help="candidate poses per object")
+    m.add_argument("--free-height", type=_positive(), metavar="METRES", help="use every surface with this much free height above (shelves)")
+    m.add_argument("--grasps", type=_positive(int), default=2000, metavar="N", help="grasps sampled per object without grasps")
+    m.add_argument("--no-grasps", action="store_true", help="do not sample or cull grasps")
+    m.add_argument("--seed", type=int, default=0)
+    m.add_argument("--out", default="scene.h5", metavar="PATH.h5", help="the scene file (default scene.h5)")
+    m.add_argument("--export", metavar="PATH.glb|PATH.obj", help="also write the whole scene as one mesh file")
+
+    s = sub.add_parser("sample-grasps", help="sample antipodal grasps of a mesh into an ACRONYM .h5 file")
+    s.add_argument("mesh", help="mesh file or demo:NAME")
+    s.add_argument("--num", type=_positive(int), default=2000)
+    s.add_argument("--out", required=True, metavar="OBJECT.h5")
+    s.add_argument("--seed", type=int, default=0)
+    _add_object_options(s)
+    return p
+
+
+def _make_scene(args) -> int:
+    from scenegen.pipeline import DEMO_SOURCES, SceneRequest, build_scene
+    from scenegen.placement import PlacementOptions
+    from scenegen.scene_io import export_scene_mesh, save_scene
+
+    if args.out and not args.out.endswith(".h5"):
+        raise ValueError(f"--out {args.out}: the scene file must end in .h5")
+    if args.export and Path(args.export).suffix.lower() not in (".glb", ".obj"):
+        raise ValueError(f"--export {args.export}: must end in .glb or .obj")
+    t0 = time.perf_counter()
+    request = SceneRequest(
+        support=args.support,
+        support_scale=args.support_scale,
+        objects=tuple(args.objects) if args.objects else DEMO_SOURCES,
+        num_objects=args.num_objects,
+        object_options=_object_options(args),
+        placement=PlacementOptions(
+            placement=args.placement,
+            gaussian_std=args.gaussian_std,
+            orientation=args.orientation,
+            max_attempts=args.max_attempts,
+        ),
+        min_free_height=args.free_height,
+        grasps_per_object=args.grasps,
+        seed=args.seed,
+        sample_grasps=not args.no_grasps,
+    )
+    scene = build_scene(request, progress=lambda msg: log.info("%s", msg))
+    save_scene(args.out, scene)
+    if args.export:
+        export_scene_mesh(args.export, scene)
+    dt = time.perf_counter() - t0
+    n_grasps = sum(len(o.grasps) for o in scene.placed if o.grasps is not None)
+    n_free = sum(int(o.grasps.collision_free.sum()) for o in scene.placed if o.grasps is not None)
+    print(f"scene: {len(scene.placed)} objects placed, {len(scene.failures)} not placed, on {scene.support.name}")
+    for f in scene.failures:
+        print(f"  warning: {f}")
+    if n_grasps:
+        print(f"grasps: {n_grasps} in the scene, {n_free} collision-free")
+    print(f"wrote {args.out}" + (f" and {args.export}" if args.export else "") + f" in {dt:.2f} s")
+    return 0
+
+
+def _sample_grasps(args) -> int:
+    from scenegen.assets import load_asset
+    from scenegen.pipeline import grasp_file_for, relative_mesh_file, sample_object_grasps
+    from labels import write_grasp_file
+
+    t0 = time.perf_counter()
+    out = Path(args.out)
+    rng = np.random.default_rng(args.seed)
+    o = _object_options(args)
+    asset = load_asset(args.mesh, scale=o.scale, size=o.size, random_size=o.random_size, rng=rng, repair=o.repair, keep_largest=o.keep_largest, mesh_root=o.mesh_root)
+    root = Path(o.mesh_root) if o.mesh_root else out.resolve().parent.parent
+    mesh_file = relative_mesh_file(args.mesh, root)
+    grasps = sample_object_grasps(asset, num=args.num, rng=rng)
+    write_grasp_file(out, grasp_file_for(asset, grasps, mesh_file=mesh_file))
+    print(f"wrote {len(grasps)} grasps of {args.mesh} (scale {asset.scale:.6g}) to {out} in {time.perf_counter() - t0:.2f} s")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``scenegen`` command."""
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    handlers = {"make-scene": _make_scene, "sample-grasps": _sample_grasps}
+    try:
+        return handlers[args.command](args)
+    except KeyboardInterrupt:
+        print("scenegen: interrupted", file=sys.stderr)
+        return 130
+    except (ValueError, OSError, KeyError) as e:
+        msg = str(e).strip("'\"") or e.__class__.__name__
+        print(f"scenegen: error: {msg}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,25 @@
+"""The error types raised at scenegen's public boundaries."""
+
+from __future__ import annotations
+
+__all__ = ["ScenegenError", "MeshError", "SupportError", "PlacementError", "SceneFileError"]
+
+
+class ScenegenError(ValueError):
+    """Base class: bad input or a request that cannot be met. The message names the file and problem."""
+
+
+class MeshError(ScenegenError):
+    """A mesh file that is missing, unreadable, empty, non-finite, not one body or not watertight."""
+
+
+class SupportError(ScenegenError):
+    """A support mesh without a usable horizontal surface."""
+
+
+class PlacementError(ScenegenError):
+    """No object could be placed."""
+
+
+class SceneFileError(ScenegenError):
+    """A scene file that cannot be read."""

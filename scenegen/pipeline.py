@@ -1,0 +1,170 @@
+"""The pipeline that the CLI drives: objects -> grasps -> scene -> scene grasps (-> views).
+
+Functions here integrate the libraries (``labels``, ``sim``, ``render``) over scenegen's records.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from labels import GraspFile, GraspSet, Gripper, ObjectInfo, panda, sample_antipodal, write_grasp_file
+from scenegen.assets import ObjectAsset, load_asset
+from scenegen.demo import DEMO_OBJECTS, demo_table
+from scenegen.placement import PlacementOptions
+from scenegen.scene import Scene, add_scene_grasps, make_scene
+
+__all__ = ["ObjectOptions", "SceneRequest", "build_scene", "sample_object_grasps", "grasp_file_for", "DEMO_SOURCES"]
+
+log = logging.getLogger(__name__)
+
+DEMO_SOURCES = tuple(f"demo:{n}" for n in DEMO_OBJECTS)
+
+
+@dataclass(frozen=True)
+class ObjectOptions:
+    """How object meshes are loaded: scale (one of scale / size / random_size), repair, mesh root."""
+
+    scale: float | None = None
+    size: float | None = None
+    random_size: bool = False
+    repair: bool = False
+    keep_largest: bool = False
+    mesh_root: str | None = None
+
+
+@dataclass(frozen=True)
+class SceneRequest:
+    """Everything that determines one scene.
+
+    Attributes:
+        support: support mesh path, ``demo:table`` by default.
+        support_scale: scale factor for the support mesh.
+        objects: object sources (mesh files, ACRONYM .h5 files, ``demo:<name>``).
+        num_objects: how many to place, drawn from ``objects`` with replacement; None: each once.
+        object_options: loading options of the objects.
+        placement: placement options.
+        min_free_height: None: surfaces open from above; else every surface with that free height (m).
+        grasps_per_object: grasps sampled for objects that bring none.
+        seed: the seed everything is drawn from.
+    """
+
+    support: str = "demo:table"
+    support_scale: float | None = None
+    objects: tuple[str, ...] = DEMO_SOURCES
+    num_objects: int | None = None
+    object_options: ObjectOptions = ObjectOptions()
+    placement: PlacementOptions = PlacementOptions()
+    min_free_height: float | None = None
+    grasps_per_object: int = 2000
+    seed: int = 0
+    sample_grasps: bool = True
+
+
+def sample_object_grasps(
+    asset: ObjectAsset, *, num: int, rng: np.random.Generator, gripper: Gripper | None = None, progress=None
+) -> GraspSet:
+    """Antipodal grasps for an asset (object frame), using the asset's friction and cached BVH."""
+    from labels import MeshCollider
+
+    collider = MeshCollider([asset.mesh], [np.eye(4)], bvhs=[asset.bvh])
+    result = sample_antipodal(
+        asset.mesh, gripper or panda(), rng=rng, num=num, friction=asset.friction, collider=collider, progress=progress
+    )
+    log.info("%s: %d grasps, rejection ratio %.3f", asset.name, len(result.grasps), result.rejection_ratio)
+    return result.grasps
+
+
+def grasp_file_for(asset: ObjectAsset, grasps: GraspSet, *, mesh_file: str, gripper: Gripper | None = None) -> GraspFile:
+    """An ACRONYM grasp-file record for ``asset`` with ``grasps`` (mesh path relative to a mesh root)."""
+    g = gripper or panda()
+    info = ObjectInfo(
+        file=mesh_file,
+        scale=asset.scale,
+        mass=asset.mass,
+        density=asset.density,
+        friction=asset.friction,
+        volume=asset.volume,
+        com=asset.com,
+        inertia=asset.inertia,
+    )
+    return GraspFile(grasps, info, g.name, np.array([g.max_aperture / 2]))
+
+
+def _load_objects(request: SceneRequest, rng: np.random.Generator) -> list[ObjectAsset]:
+    sources = list(request.objects)
+    if not sources:
+        raise ValueError("no objects given")
+    if request.num_objects is None:
+        picks = sources
+    else:
+        if request.num_objects < 0:
+            raise ValueError(f"--num-objects must be >= 0, got {request.num_objects}")
+        picks = [sources[i] for i in rng.integers(0, len(sources), size=request.num_objects)]
+    o = request.object_options
+    cache: dict[str, ObjectAsset] = {}
+    assets = []
+    for src in picks:
+        if o.random_size or src not in cache:
+            asset = load_asset(
+                src,
+                mesh_root=o.mesh_root,
+                scale=o.scale,
+                size=o.size,
+                random_size=o.random_size,
+                rng=rng,
+                repair=o.repair,
+                keep_largest=o.keep_largest,
+            )
+            if o.random_size:
+                assets.append(asset)
+                continue
+            cache[src] = asset
+        assets.append(cache[src])
+    return assets
+
+
+def build_scene(request: SceneRequest, *, progress: Callable[[str], None] | None = None) -> Scene:
+    """Build one scene from a request: load, place, sample missing grasps, cull grasps in the scene.
+
+    Random streams are spawned from ``request.seed`` for objects, placement and grasps, so the scene
+    is a function of the request alone.
+    """
+    ss = np.random.SeedSequence(request.seed)
+    rng_objects, rng_place, rng_grasps = (np.random.default_rng(s) for s in ss.spawn(3))
+    if request.support == "demo:table" and request.support_scale is None:
+        support = demo_table()
+    else:
+        support = load_asset(request.support, scale=request.support_scale, repair=request.object_options.repair)
+    objects = _load_objects(request, rng_objects)
+    if progress:
+        progress(f"placing {len(objects)} objects")
+    scene = make_scene(
+        support, objects, rng=rng_place, options=request.placement, min_free_height=request.min_free_height, seed=request.seed
+    )
+    if request.sample_grasps:
+        done: dict[int, GraspSet] = {}
+        for o in scene.placed:
+            a = o.asset
+            if a.grasps is None and id(a) not in done:
+                if progress:
+                    progress(f"sampling grasps for {o.name}")
+                done[id(a)] = sample_object_grasps(a, num=request.grasps_per_object, rng=rng_grasps)
+        add_scene_grasps(scene, grasps_for=lambda a: a.grasps if a.grasps is not None else done.get(id(a)))
+    return scene
+
+
+def relative_mesh_file(mesh: str | os.PathLike[str], root: str | os.PathLike[str]) -> str:
+    """``mesh`` relative to ``root`` (POSIX separators), for ``object/file``; ``demo:`` names pass through."""
+    text = str(mesh)
+    if text.startswith("demo:"):
+        return text
+    m, r = Path(mesh).resolve(), Path(root).resolve()
+    if not m.is_relative_to(r):
+        raise ValueError(f"{mesh}: not under the mesh root {r} (give --mesh-root)")
+    return m.relative_to(r).as_posix()
