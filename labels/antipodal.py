@@ -71,7 +71,8 @@ class _RayCaster:
         """``(N,)`` distance to the first hit along each ray (inf for none)."""
         rays = np.concatenate([origins, directions], axis=1).astype(np.float32)
         out = self.scene.cast_rays(self._o3d.core.Tensor(rays))
-        return out["t_hit"].numpy().astype(np.float64)
+        t_hit = out["t_hit"]
+        return t_hit.numpy().astype(np.float64)  # a copy, made while the tensor is alive
 
 
 def _perpendicular(x: np.ndarray) -> np.ndarray:

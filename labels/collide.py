@@ -114,7 +114,8 @@ class MeshCollider:
     def _occupancy(scene, points: np.ndarray) -> np.ndarray:
         import open3d as o3d
 
-        return scene.compute_occupancy(o3d.core.Tensor(points.astype(np.float32))).numpy() > 0.5
+        occupancy = scene.compute_occupancy(o3d.core.Tensor(points.astype(np.float32)))
+        return occupancy.numpy().copy() > 0.5
 
     def candidates(
         self,

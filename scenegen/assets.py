@@ -133,6 +133,7 @@ def check_mesh(mesh: trimesh.Trimesh, *, where: str, keep_largest: bool = False,
     if not np.isfinite(mesh.vertices).all():
         raise MeshError(f"{where}: the mesh has NaN or infinite vertex coordinates")
     mesh = mesh.copy()
+    mesh.process(validate=False)
     mesh.merge_vertices()
     mesh.remove_unreferenced_vertices()
     parts = mesh.split(only_watertight=False)
@@ -153,33 +154,60 @@ def check_mesh(mesh: trimesh.Trimesh, *, where: str, keep_largest: bool = False,
     return mesh
 
 
-def repair_mesh(mesh: trimesh.Trimesh, *, where: str, resolution: int = 96) -> trimesh.Trimesh:
-    """Make a mesh watertight.
+def repair_mesh(mesh: trimesh.Trimesh, *, where: str, resolution: int = 128) -> trimesh.Trimesh:
+    """Make a mesh watertight, trying in order:
 
-    First trimesh's hole filling (exact for simple holes); if that does not close the mesh, voxel
-    remeshing: the mesh is voxelised at ``resolution`` cells along its longest side, filled, and its
-    surface extracted with marching cubes (this smooths detail below one cell).
+    1. trimesh's hole filling (exact, closes triangular and quad holes);
+    2. open3d's hole filling (VTK's, closes larger boundary loops with new triangles), then 1. again;
+    3. voxel remeshing: the mesh is voxelised at ``resolution`` cells along its longest side, closed
+       morphologically (dilate, fill, erode by 2 cells, so holes up to ~4 cells close), and its surface
+       extracted with marching cubes (this smooths detail below one cell).
 
     Raises:
-        MeshError: the result is still not watertight.
+        MeshError: none of them gives one watertight body.
     """
+
+    def good(m: trimesh.Trimesh) -> bool:
+        return m.is_watertight and m.body_count == 1 and m.volume > 0
+
     fixed = mesh.copy()
     trimesh.repair.fix_normals(fixed)
     trimesh.repair.fill_holes(fixed)
-    if fixed.is_watertight and fixed.body_count == 1:
+    if good(fixed):
         log.info("%s: repaired by filling holes", where)
         return fixed
+    import open3d as o3d
+
+    t = o3d.t.geometry.TriangleMesh(
+        o3d.core.Tensor(np.asarray(mesh.vertices, dtype=np.float64)), o3d.core.Tensor(np.asarray(mesh.faces, dtype=np.int64))
+    ).fill_holes(hole_size=1e9)
+    legacy = t.to_legacy()  # copies out of open3d's tensors
+    fixed = trimesh.Trimesh(np.asarray(legacy.vertices).copy(), np.asarray(legacy.triangles).copy(), process=True)
+    trimesh.repair.fill_holes(fixed)  # the small gaps VTK leaves
+    trimesh.repair.fix_normals(fixed)
+    if good(fixed):
+        log.info("%s: repaired by open3d hole filling", where)
+        return fixed
+    from scipy import ndimage
+
     pitch = float(mesh.extents.max()) / resolution
-    vox = mesh.voxelized(pitch).fill()
-    fixed = vox.marching_cubes
+    vox = mesh.voxelized(pitch)
+    pad = 4
+    grid = np.pad(vox.matrix, pad)
+    grid = ndimage.binary_dilation(grid, iterations=2)
+    grid = ndimage.binary_fill_holes(grid)
+    grid = ndimage.binary_erosion(grid, iterations=2)
+    fixed = trimesh.voxel.ops.matrix_to_marching_cubes(grid, pitch=1.0)
+    T = vox.transform.copy()
+    fixed.apply_translation([-pad, -pad, -pad])
+    fixed.apply_transform(T)
     parts = fixed.split(only_watertight=True)
-    if not parts:
-        raise MeshError(f"{where}: repair failed, voxel remeshing gave no closed surface")
-    fixed = parts[int(np.argmax([p.volume for p in parts]))]
-    if not fixed.is_watertight:
-        raise MeshError(f"{where}: repair failed, the mesh is still not watertight")
-    log.info("%s: repaired by voxel remeshing (pitch %.4f m)", where, pitch)
-    return fixed
+    if parts:
+        fixed = parts[int(np.argmax([p.volume for p in parts]))]
+        if good(fixed):
+            log.info("%s: repaired by voxel remeshing (pitch %.4f m)", where, pitch)
+            return fixed
+    raise MeshError(f"{where}: repair failed, the mesh is still not watertight")
 
 
 def load_mesh(path: str | os.PathLike[str], *, keep_largest: bool = False, repair: bool = False) -> trimesh.Trimesh:
@@ -194,7 +222,7 @@ def load_mesh(path: str | os.PathLike[str], *, keep_largest: bool = False, repai
     if path.suffix.lower() not in MESH_SUFFIXES:
         raise MeshError(f"{path}: unsupported mesh format {path.suffix!r} (use one of {', '.join(MESH_SUFFIXES)})")
     try:
-        mesh = trimesh.load(path, force="mesh", process=True)
+        mesh = trimesh.load(path, force="mesh", process=False)
     except Exception as e:  # trimesh raises many types for bad files
         raise MeshError(f"{path}: cannot read mesh ({e.__class__.__name__}: {e})") from None
     if not isinstance(mesh, trimesh.Trimesh):

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from labels import GraspFile, GraspSet, Gripper, ObjectInfo, panda, sample_antipodal, write_grasp_file
+from labels import GraspFile, GraspSamplingError, GraspSet, Gripper, ObjectInfo, panda, sample_antipodal, write_grasp_file
 from scenegen.assets import ObjectAsset, load_asset
 from scenegen.demo import DEMO_OBJECTS, demo_table
 from scenegen.placement import PlacementOptions
@@ -67,14 +67,31 @@ class SceneRequest:
 
 
 def sample_object_grasps(
-    asset: ObjectAsset, *, num: int, rng: np.random.Generator, gripper: Gripper | None = None, progress=None
+    asset: ObjectAsset,
+    *,
+    num: int,
+    rng: np.random.Generator,
+    gripper: Gripper | None = None,
+    progress=None,
+    allow_fewer: bool = True,
 ) -> GraspSet:
-    """Antipodal grasps for an asset (object frame), using the asset's friction and cached BVH."""
+    """Antipodal grasps for an asset (object frame), using the asset's friction and cached BVH.
+
+    With ``allow_fewer`` (default) an object that yields some but fewer than ``num`` grasps keeps what was
+    found (with a warning); none at all raises :class:`labels.GraspSamplingError`.
+    """
     from labels import MeshCollider
 
     collider = MeshCollider([asset.mesh], [np.eye(4)], bvhs=[asset.bvh])
     result = sample_antipodal(
-        asset.mesh, gripper or panda(), rng=rng, num=num, friction=asset.friction, collider=collider, progress=progress
+        asset.mesh,
+        gripper or panda(),
+        rng=rng,
+        num=num,
+        friction=asset.friction,
+        collider=collider,
+        progress=progress,
+        allow_fewer=allow_fewer,
     )
     log.info("%s: %d grasps, rejection ratio %.3f", asset.name, len(result.grasps), result.rejection_ratio)
     return result.grasps
@@ -154,7 +171,10 @@ def build_scene(request: SceneRequest, *, progress: Callable[[str], None] | None
             if a.grasps is None and id(a) not in done:
                 if progress:
                     progress(f"sampling grasps for {o.name}")
-                done[id(a)] = sample_object_grasps(a, num=request.grasps_per_object, rng=rng_grasps)
+                try:
+                    done[id(a)] = sample_object_grasps(a, num=request.grasps_per_object, rng=rng_grasps)
+                except GraspSamplingError as e:  # reported; the scene goes on without this object's grasps
+                    log.warning("%s: no grasps: %s", o.name, e)
         add_scene_grasps(scene, grasps_for=lambda a: a.grasps if a.grasps is not None else done.get(id(a)))
     return scene
 

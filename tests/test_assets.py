@@ -1,0 +1,135 @@
+import numpy as np
+import pytest
+import trimesh
+
+from scenegen import MeshError, demo_asset, load_asset, load_mesh
+from scenegen.assets import SIZE_RANGE, choose_scale
+from scenegen.demo import DEMO_OBJECTS
+
+
+def _box(extents=(0.1, 0.2, 0.3)):
+    return trimesh.creation.box(extents=extents)
+
+
+@pytest.mark.parametrize("suffix", [".obj", ".stl", ".ply", ".off", ".glb"])
+def test_load_each_format(tmp_path, suffix):
+    path = tmp_path / f"box{suffix}"
+    _box().export(path)
+    mesh = load_mesh(path)
+    assert mesh.is_watertight
+    np.testing.assert_allclose(mesh.extents, [0.1, 0.2, 0.3], atol=1e-6)
+
+
+def test_mass_properties_of_a_box(tmp_path):
+    path = tmp_path / "box.stl"
+    _box().export(path)
+    a = load_asset(path)
+    assert a.density == 150.0 and a.friction == 1.0
+    assert a.volume == pytest.approx(0.006, rel=1e-6)
+    assert a.mass == pytest.approx(0.9, rel=1e-6)
+    ixx = a.mass / 12 * (0.2**2 + 0.3**2)
+    assert a.inertia[0, 0] == pytest.approx(ixx, rel=1e-6)
+    np.testing.assert_allclose(a.com, 0, atol=1e-9)
+
+
+def test_missing_file_names_it(tmp_path):
+    with pytest.raises(MeshError, match="nope.obj: no such file"):
+        load_mesh(tmp_path / "nope.obj")
+
+
+def test_unreadable_and_empty(tmp_path):
+    bad = tmp_path / "bad.stl"
+    bad.write_bytes(b"\x00garbage" * 3)
+    with pytest.raises(MeshError, match="bad.stl"):
+        load_mesh(bad)
+    empty = tmp_path / "empty.obj"
+    empty.write_text("# nothing\n")
+    with pytest.raises(MeshError, match="empty.obj"):
+        load_mesh(empty)
+
+
+def test_nan_vertices(tmp_path):
+    path = tmp_path / "nan.obj"
+    path.write_text("v 0 0 0\nv 1 0 0\nv nan 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n")
+    with pytest.raises(MeshError, match="NaN"):
+        load_mesh(path)
+
+
+def test_components_refused_or_largest_kept(tmp_path):
+    a, b = _box(), _box((0.05, 0.05, 0.05))
+    b.apply_translation([1, 0, 0])
+    path = tmp_path / "two.stl"
+    trimesh.util.concatenate([a, b]).export(path)
+    with pytest.raises(MeshError, match="2 connected components"):
+        load_mesh(path)
+    kept = load_mesh(path, keep_largest=True)
+    np.testing.assert_allclose(kept.extents, [0.1, 0.2, 0.3], atol=1e-6)
+
+
+def test_holes_refused_then_repaired(tmp_path):
+    cyl = trimesh.creation.cylinder(radius=0.04, height=0.1, sections=32)
+    keep = np.ones(len(cyl.faces), bool)
+    keep[[0, 40, 80]] = False  # three separate triangular holes
+    holed = trimesh.Trimesh(cyl.vertices, cyl.faces[keep], process=False)
+    path = tmp_path / "holed.stl"
+    holed.export(path)
+    with pytest.raises(MeshError, match="not watertight"):
+        load_mesh(path)
+    fixed = load_mesh(path, repair=True)
+    assert fixed.is_watertight and fixed.body_count == 1
+    assert fixed.volume == pytest.approx(cyl.volume, rel=0.05)
+
+
+def test_repair_of_a_big_hole_by_voxels(tmp_path):
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.05)
+    keep = sphere.triangles_center[:, 2] < 0.03  # cut off a cap: one large hole
+    holed = trimesh.Trimesh(sphere.vertices, sphere.faces[keep], process=True)
+    path = tmp_path / "cap.ply"
+    holed.export(path)
+    fixed = load_mesh(path, repair=True)
+    assert fixed.is_watertight and fixed.body_count == 1
+    assert 0.6 * sphere.volume < fixed.volume < sphere.volume
+
+
+def test_scale_options():
+    mesh = _box()
+    assert choose_scale(mesh, scale=2.0) == 2.0
+    assert choose_scale(mesh, size=0.15) == pytest.approx(0.5)
+    rng = np.random.default_rng(0)
+    sizes = [choose_scale(mesh, random_size=True, rng=rng) * 0.3 for _ in range(200)]
+    assert SIZE_RANGE[0] <= min(sizes) and max(sizes) <= SIZE_RANGE[1]
+    assert np.ptp(sizes) > 0.2  # spread over the range
+    with pytest.raises(ValueError, match="positive"):
+        choose_scale(mesh, scale=-1.0)
+    with pytest.raises(ValueError, match="at most one"):
+        choose_scale(mesh, scale=1.0, size=0.1)
+
+
+@pytest.mark.parametrize("name", DEMO_OBJECTS + ("table",))
+def test_demo_assets_are_valid(name):
+    a = demo_asset(name)
+    assert a.mesh.is_watertight and a.mesh.body_count == 1 and a.volume > 0
+    assert np.isfinite(a.mesh.vertices).all()
+    assert a.mesh.bounds[0, 2] == pytest.approx(0.0, abs=1e-6)
+    T, p = a.stable_poses
+    assert T.shape[1:] == (4, 4) and p.sum() == pytest.approx(1.0)
+    assert a.stable_poses is a.stable_poses  # computed once
+
+
+def test_demo_mug_has_cavity_and_handle():
+    a = demo_asset("mug")
+    top = a.mesh.bounds[1, 2]
+    inside_cup = np.array([[0, 0, top - 0.01]])
+    assert not a.mesh.contains(inside_cup)[0]  # cavity
+    assert a.mesh.extents[0] > a.mesh.extents[1] + 0.02  # handle sticks out along x
+
+
+def test_acronym_mug_loads_with_its_scale(mug_h5):
+    from labels import read_grasp_file
+
+    a = load_asset(mug_h5)
+    info = read_grasp_file(mug_h5).object
+    assert a.scale == info.scale
+    assert a.mass == pytest.approx(info.mass, rel=1e-3)
+    np.testing.assert_allclose(a.com, info.com, atol=1e-5)
+    assert len(a.grasps) == 2000

@@ -1,0 +1,80 @@
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import pytest
+import trimesh
+
+
+def run(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "scenegen.cli", *args], capture_output=True, text=True, cwd=cwd, timeout=300)
+
+
+def test_make_scene_defaults_and_determinism(tmp_path):
+    r = run("make-scene", "--grasps", "200", "--out", str(tmp_path / "a.h5"), "--export", str(tmp_path / "a.glb"))
+    assert r.returncode == 0, r.stderr
+    assert "5 objects placed" in r.stdout
+    r2 = run("make-scene", "--grasps", "200", "--out", str(tmp_path / "b.h5"))
+    assert r2.returncode == 0, r2.stderr
+    assert (tmp_path / "a.h5").read_bytes() == (tmp_path / "b.h5").read_bytes()
+    with h5py.File(tmp_path / "a.h5") as f:
+        assert len(f["objects"]) == 6
+        assert f["objects/mug_0/grasps/transforms"].shape == (200, 4, 4)
+    assert len(trimesh.load(tmp_path / "a.glb").geometry) == 6
+
+
+def test_make_scene_acronym_objects(tmp_path, mug_h5, table_obj):
+    r = run(
+        "make-scene", "--support", str(table_obj), "--support-scale", "0.025", "--objects", str(mug_h5),
+        "--num-objects", "3", "--seed", "2", "--out", str(tmp_path / "m.h5"),
+    )
+    assert r.returncode == 0, r.stderr
+    assert "3 objects placed" in r.stdout and "6000 in the scene" in r.stdout
+
+
+def _bad(args, tmp_path, expect):
+    out = tmp_path / "never.h5"
+    r = run(*args, "--out", str(out))
+    assert r.returncode != 0
+    assert "Traceback" not in r.stderr
+    errors = [l for l in r.stderr.strip().splitlines() if l.startswith("scenegen: error")]
+    assert len(errors) == 1 and expect in errors[0], r.stderr
+    assert not out.exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".never")]  # no temp left behind
+
+
+def test_bad_inputs(tmp_path):
+    nan = tmp_path / "nan.obj"
+    nan.write_text("v 0 0 0\nv 1 0 0\nv nan 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n")
+    open_box = tmp_path / "open.stl"
+    box = trimesh.creation.box()
+    trimesh.Trimesh(box.vertices, box.faces[:-2]).export(open_box)
+    empty = tmp_path / "empty.obj"
+    empty.write_text("")
+    ball = tmp_path / "ball.stl"
+    trimesh.creation.icosphere(radius=0.3).export(ball)
+    _bad(["make-scene", "--objects", str(tmp_path / "missing.obj")], tmp_path, "missing.obj: no such file")
+    _bad(["make-scene", "--objects", str(nan)], tmp_path, "nan.obj: the mesh has NaN")
+    _bad(["make-scene", "--objects", str(open_box)], tmp_path, "open.stl: the mesh is not watertight")
+    _bad(["make-scene", "--objects", str(empty)], tmp_path, "empty.obj")
+    _bad(["make-scene", "--support", str(ball)], tmp_path, "ball.stl: no horizontal surface")
+    _bad(["make-scene", "--objects", "demo:box", "--gaussian-std", "100"], tmp_path, "none of 1 objects could be placed")
+
+
+def test_bad_option_values(tmp_path):
+    for args in (["--object-size", "-1"], ["--gaussian-std", "0"], ["--num-objects", "x"], ["--placement", "grid"]):
+        r = run("make-scene", *args, "--out", str(tmp_path / "x.h5"))
+        assert r.returncode == 2 and "Traceback" not in r.stderr
+        assert not (tmp_path / "x.h5").exists()
+
+
+def test_sample_grasps_command(tmp_path):
+    out = tmp_path / "grasps" / "box.h5"
+    r = run("sample-grasps", "demo:box", "--num", "100", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    from labels import read_grasp_file
+
+    gf = read_grasp_file(out)
+    assert len(gf.grasps) == 100 and gf.grasps.success() is None
+    assert gf.object.file == "demo:box" and gf.object.density == 150.0
