@@ -212,7 +212,7 @@ def sample_antipodal(
         p1, d, t, angles = p1[ok], d[ok], t[ok], angles[ok]
         p2 = p1 + t[:, None] * d
         T = grasp_frames((p1 + p2) / 2, d, angles, gripper)
-        hit = collider.collide_boxes(boxes, T).any(axis=1)
+        hit = collider.in_collision(boxes, T)
         rejected["collision"] += int(hit.sum())
         T, p1, p2 = T[~hit], p1[~hit], p2[~hit]
         full = points_in_box(cloud, closing, T) >= min_points_between

@@ -142,38 +142,53 @@ class MeshCollider:
         """
         boxes = np.asarray(boxes, dtype=np.float64)
         T_world_gripper = np.asarray(T_world_gripper, dtype=np.float64).reshape(-1, 4, 4)
-        n = len(T_world_gripper)
-        c = (boxes[:, 0] + boxes[:, 1]) / 2  # (B,3)
-        h = (boxes[:, 1] - boxes[:, 0]) / 2
-        R = T_world_gripper[:, None, :3, :3]  # (N,1,3,3)
-        mid_w = (R * c[None, :, None, :]).sum(axis=-1) + T_world_gripper[:, None, :3, 3]  # (N,B,3)
-        half_w = (np.abs(R) * h[None, :, None, :]).sum(axis=-1)
-        out = np.zeros((n, len(boxes), len(self)), dtype=bool)
+        world = self._world_boxes(boxes, T_world_gripper)
+        out = np.zeros((len(T_world_gripper), len(boxes), len(self)), dtype=bool)
+        everyone = np.arange(len(T_world_gripper))
         for m in range(len(self)):
-            wb = self.world_bounds[m]
-            near = np.all((mid_w + half_w >= wb[0] - margin) & (mid_w - half_w <= wb[1] + margin), axis=-1)
-            if exclude is not None:
-                near &= (np.asarray(exclude) != m)[:, None]
-            n_idx, b_idx = np.nonzero(near)
-            if len(n_idx) == 0:
-                continue
-            # the box's bounding box in the mesh frame: centre R c + t, half-size |R| h
-            T = self.T_mesh_world[m] @ T_world_gripper[n_idx]  # (P,4,4) T_mesh_gripper
-            mid = (T[:, :3, :3] * c[b_idx, None, :]).sum(axis=-1) + T[:, :3, 3]
-            half = (np.abs(T[:, :3, :3]) * h[b_idx, None, :]).sum(axis=-1)
-            lo, hi = mid - half, mid + half
-            keep = np.all((hi >= self.bounds[m, 0] - margin) & (lo <= self.bounds[m, 1] + margin), axis=-1)
-            n_idx, b_idx, lo, hi = n_idx[keep], b_idx[keep], lo[keep], hi[keep]
-            leaves = self.leaves[m]
-            fine = np.zeros(len(n_idx), dtype=bool)
-            step = max(1, 1_000_000 // max(len(leaves), 1))
-            for s in range(0, len(n_idx), step):
-                l, u = lo[s : s + step, None], hi[s : s + step, None]
-                fine[s : s + step] = np.any(
-                    np.all((u >= leaves[None, :, 0] - margin) & (l <= leaves[None, :, 1] + margin), axis=-1), axis=1
-                )
-            out[n_idx[fine], b_idx[fine], m] = True
+            n_idx, b_idx = self._mesh_candidates(m, boxes, T_world_gripper, world, everyone, exclude, margin)
+            out[n_idx, b_idx, m] = True
         return out
+
+    @staticmethod
+    def _world_boxes(boxes: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World bounding boxes of the gripper boxes: centres and half-sizes, each ``(N, B, 3)``."""
+        c = (boxes[:, 0] + boxes[:, 1]) / 2
+        h = (boxes[:, 1] - boxes[:, 0]) / 2
+        R = T[:, None, :3, :3]
+        mid = (R * c[None, :, None, :]).sum(axis=-1) + T[:, None, :3, 3]
+        half = (np.abs(R) * h[None, :, None, :]).sum(axis=-1)
+        return mid, half
+
+    def _mesh_candidates(self, m, boxes, T_world_gripper, world, active, exclude, margin=0.0):
+        """Broad phase against mesh ``m`` for the grasps ``active``: the (grasp, box) index pairs left."""
+        mid_w, half_w = world[0][active], world[1][active]
+        wb = self.world_bounds[m]
+        near = np.all((mid_w + half_w >= wb[0] - margin) & (mid_w - half_w <= wb[1] + margin), axis=-1)
+        if exclude is not None:
+            near &= (np.asarray(exclude)[active] != m)[:, None]
+        a_idx, b_idx = np.nonzero(near)
+        n_idx = active[a_idx]
+        if len(n_idx) == 0:
+            return n_idx, b_idx
+        c = (boxes[:, 0] + boxes[:, 1]) / 2
+        h = (boxes[:, 1] - boxes[:, 0]) / 2
+        # the box's bounding box in the mesh frame: centre R c + t, half-size |R| h
+        T = self.T_mesh_world[m] @ T_world_gripper[n_idx]  # (P,4,4) T_mesh_gripper
+        mid = (T[:, :3, :3] * c[b_idx, None, :]).sum(axis=-1) + T[:, :3, 3]
+        half = (np.abs(T[:, :3, :3]) * h[b_idx, None, :]).sum(axis=-1)
+        lo, hi = mid - half, mid + half
+        keep = np.all((hi >= self.bounds[m, 0] - margin) & (lo <= self.bounds[m, 1] + margin), axis=-1)
+        n_idx, b_idx, lo, hi = n_idx[keep], b_idx[keep], lo[keep], hi[keep]
+        leaves = self.leaves[m]
+        fine = np.zeros(len(n_idx), dtype=bool)
+        step = max(1, 1_000_000 // max(len(leaves), 1))
+        for s in range(0, len(n_idx), step):
+            l, u = lo[s : s + step, None], hi[s : s + step, None]
+            fine[s : s + step] = np.any(
+                np.all((u >= leaves[None, :, 0] - margin) & (l <= leaves[None, :, 1] + margin), axis=-1), axis=1
+            )
+        return n_idx[fine], b_idx[fine]
 
     def collide_boxes(
         self,
@@ -182,7 +197,7 @@ class MeshCollider:
         *,
         exclude: np.ndarray | None = None,
     ) -> np.ndarray:
-        """Which gripper poses put any box in contact with any mesh.
+        """Which gripper poses put a box in contact with which mesh.
 
         Args:
             boxes: ``(B, 2, 3)`` min/max box corners in the gripper frame (m).
@@ -193,35 +208,59 @@ class MeshCollider:
         Returns:
             ``(N, M)`` bool: grasp n's gripper touches or penetrates mesh m (FCL box-vs-BVH test).
         """
+        return self._collide(boxes, T_world_gripper, exclude, stop_at_first=False)
+
+    def in_collision(
+        self,
+        boxes: np.ndarray,
+        T_world_gripper: np.ndarray,
+        *,
+        exclude: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """``(N,)`` bool: grasp n's gripper touches any mesh (but its excluded one).
+
+        Same as ``collide_boxes(...).any(axis=1)``, faster: a grasp is not tested further once it hits.
+        """
+        return self._collide(boxes, T_world_gripper, exclude, stop_at_first=True).any(axis=1)
+
+    def _collide(self, boxes, T_world_gripper, exclude, *, stop_at_first: bool) -> np.ndarray:
+        boxes = np.asarray(boxes, dtype=np.float64)
         T_world_gripper = np.asarray(T_world_gripper, dtype=np.float64).reshape(-1, 4, 4)
         n = len(T_world_gripper)
-        cand = self.candidates(boxes, T_world_gripper, exclude=None if exclude is None else np.asarray(exclude).reshape(n))
+        exclude = None if exclude is None else np.asarray(exclude).reshape(n)
         hit = np.zeros((n, len(self)), dtype=bool)
-        if not cand.any():
-            return hit
+        done = np.zeros(n, dtype=bool)
         sizes = boxes[:, 1] - boxes[:, 0]
         centres = (boxes[:, 0] + boxes[:, 1]) / 2
         corners = boxes[:, 0, None, :] + _CORNERS[None] * sizes[:, None, :]  # (B,8,3)
-        # definite hits: a box with corners both inside and outside a watertight mesh crosses its surface
-        for m in range(len(self)):
-            scene = self._occupancy_scene(m)
-            n_idx, b_idx = np.nonzero(cand[:, :, m])
-            if scene is None or len(n_idx) == 0:
-                continue
-            T = self.T_mesh_world[m] @ T_world_gripper[n_idx]
-            pts = np.einsum("pij,pkj->pki", T[:, :3, :3], corners[b_idx]) + T[:, None, :3, 3]
-            occ = self._occupancy(scene, pts.reshape(-1, 3)).reshape(-1, 8)
-            mixed = occ.any(axis=1) & ~occ.all(axis=1)
-            hit[n_idx[mixed], m] = True
+        world = self._world_boxes(boxes, T_world_gripper)
         box_objects = [fcl.CollisionObject(fcl.Box(*s), fcl.Transform()) for s in sizes]
         R = T_world_gripper[:, :3, :3]
-        t_box = np.einsum("nij,bj->nbi", R, centres) + T_world_gripper[:, None, :3, 3]  # (N,B,3)
+        t_box = world[0]  # box centres in the world, (N,B,3)
         request, result = self._request, fcl.CollisionResult()
+        everyone = np.arange(n)
         for m, target in enumerate(self._objects):
-            for b, obj in enumerate(box_objects):
-                # narrow phase only where the broad phase allows and no earlier box already hit
-                for i in np.flatnonzero(cand[:, b, m] & ~hit[:, m]):
+            active = np.flatnonzero(~done) if stop_at_first else everyone
+            n_idx, b_idx = self._mesh_candidates(m, boxes, T_world_gripper, world, active, exclude)
+            if len(n_idx) == 0:
+                continue
+            # sure hits: a box with corners both inside and outside a watertight mesh crosses its surface
+            scene = self._occupancy_scene(m)
+            if scene is not None:
+                T = self.T_mesh_world[m] @ T_world_gripper[n_idx]
+                pts = np.matmul(corners[b_idx], T[:, :3, :3].transpose(0, 2, 1)) + T[:, None, :3, 3]
+                occ = self._occupancy(scene, pts.reshape(-1, 3)).reshape(-1, 8)
+                sure = occ.any(axis=1) & ~occ.all(axis=1)
+                hit[n_idx[sure], m] = True
+                n_idx, b_idx = n_idx[~sure], b_idx[~sure]
+            # FCL narrow phase for what is still undecided, grouped by box
+            for b in np.unique(b_idx):
+                obj = box_objects[b]
+                for i in n_idx[b_idx == b]:
+                    if hit[i, m]:
+                        continue
                     obj.setTransform(fcl.Transform(R[i], t_box[i, b]))
                     if fcl.collide(obj, target, request, result):
                         hit[i, m] = True
+            done |= hit[:, m]
         return hit

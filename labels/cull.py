@@ -37,5 +37,5 @@ def collision_free_grasps(
         return [np.ones(0, dtype=bool) for _ in counts]
     T_all = np.concatenate([np.asarray(T, dtype=np.float64).reshape(-1, 4, 4) for T in T_world_grasps])
     exclude = np.repeat(np.asarray(owners, dtype=np.int64), counts)
-    free = ~collider.collide_boxes(gripper.collision_boxes(), T_all, exclude=exclude).any(axis=1)
+    free = ~collider.in_collision(gripper.collision_boxes(), T_all, exclude=exclude)
     return np.split(free, np.cumsum(counts)[:-1])
