@@ -14,7 +14,7 @@ import numpy as np
 
 from _common import MUG_H5, TABLE_OBJ, need_acronym
 from labels import MeshCollider, collision_free_grasps, panda
-from scenegen import load_asset, make_scene
+from scenegen import PlacementOptions, load_asset, make_scene
 
 
 def per_grasp_reference(scene, T_all, owners):
@@ -39,7 +39,7 @@ def main() -> None:
     table = load_asset(TABLE_OBJ, scale=0.025)
     mug = load_asset(MUG_H5)
     rng = np.random.default_rng(0)
-    scene = make_scene(table, [mug] * 10, rng=rng, options=__import__("scenegen").PlacementOptions(gaussian_std=0.15))
+    scene = make_scene(table, [mug] * 10, rng=rng, options=PlacementOptions(placement="uniform", orientation="upright", max_attempts=300))
     placed = scene.placed
     T = [o.T_world_object @ mug.grasps.transforms for o in placed]
     owners = [scene.objects.index(o) for o in placed]

@@ -85,6 +85,16 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("--seed", type=int, default=0)
     m.add_argument("--out", default="scene.h5", metavar="PATH.h5", help="the scene file (default scene.h5)")
     m.add_argument("--export", metavar="PATH.glb|PATH.obj", help="also write the whole scene as one mesh file")
+    m.add_argument("--views", type=_non_negative_int, default=0, metavar="N", help="render N views of the new scene")
+    m.add_argument("--views-out", metavar="DIR", help="folder for the views (default: <out>_views)")
+    m.add_argument("--rgb", action="store_true", help="also render colour images")
+
+    r = sub.add_parser("render", help="render views of an existing scene file")
+    r.add_argument("scene", metavar="SCENE.h5")
+    r.add_argument("--views", type=_positive(int), default=4, metavar="N")
+    r.add_argument("--out", required=True, metavar="DIR")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--rgb", action="store_true", help="also render colour images")
 
     s = sub.add_parser("sample-grasps", help="sample antipodal grasps of a mesh into an ACRONYM .h5 file")
     s.add_argument("mesh", help="mesh file or demo:NAME")
@@ -126,6 +136,9 @@ def _make_scene(args) -> int:
     save_scene(args.out, scene)
     if args.export:
         export_scene_mesh(args.export, scene)
+    if args.views:
+        views_out = args.views_out or str(Path(args.out).with_suffix("")) + "_views"
+        _render(scene, views_out, args.views, seed=args.seed, rgb=args.rgb)
     dt = time.perf_counter() - t0
     n_grasps = sum(len(o.grasps) for o in scene.placed if o.grasps is not None)
     n_free = sum(int(o.grasps.collision_free.sum()) for o in scene.placed if o.grasps is not None)
@@ -135,6 +148,27 @@ def _make_scene(args) -> int:
     if n_grasps:
         print(f"grasps: {n_grasps} in the scene, {n_free} collision-free")
     print(f"wrote {args.out}" + (f" and {args.export}" if args.export else "") + f" in {dt:.2f} s")
+    return 0
+
+
+def _render(scene, out_dir: str, views: int, *, seed: int, rgb: bool) -> None:
+    from tqdm import tqdm
+
+    from scenegen.views import render_views
+
+    # the camera stream is its own child of the seed, so views do not change the scene's draws
+    rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(4)[3])
+    t0 = time.perf_counter()
+    with tqdm(total=views, desc="render", unit="view", disable=None) as bar:
+        paths = render_views(scene, out_dir, views, rng=rng, rgb=rgb, progress=lambda k: bar.update(1))
+    print(f"rendered {len(paths)} views to {out_dir} in {time.perf_counter() - t0:.2f} s")
+
+
+def _render_scene(args) -> int:
+    from scenegen.scene_io import load_scene
+
+    scene = load_scene(args.scene)
+    _render(scene, args.out, args.views, seed=args.seed, rgb=args.rgb)
     return 0
 
 
@@ -160,13 +194,13 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``scenegen`` command."""
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    handlers = {"make-scene": _make_scene, "sample-grasps": _sample_grasps}
+    handlers = {"make-scene": _make_scene, "sample-grasps": _sample_grasps, "render": _render_scene}
     try:
         return handlers[args.command](args)
     except KeyboardInterrupt:
         print("scenegen: interrupted", file=sys.stderr)
         return 130
-    except (ValueError, OSError, KeyError) as e:
+    except (ValueError, OSError, KeyError, RuntimeError) as e:
         msg = str(e).strip("'\"") or e.__class__.__name__
         print(f"scenegen: error: {msg}", file=sys.stderr)
         return 2

@@ -1,0 +1,54 @@
+"""Depth images to point clouds, and open3d conversions."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from render.camera import Camera
+
+__all__ = ["backproject", "to_open3d", "segment_points"]
+
+
+def backproject(depth: np.ndarray, camera: Camera, *, world: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Back-project a metric depth image.
+
+    Args:
+        depth: ``(H, W)`` float32 depth along the camera z axis (m), 0 = no hit.
+        camera: the camera that took it (OpenCV convention).
+        world: return world-frame points (else camera frame).
+
+    Returns:
+        points ``(N, 3)`` float32 and the flat pixel indices ``(N,)`` int64 (row-major) of the valid pixels.
+    """
+    h, w = depth.shape
+    if (w, h) != (camera.width, camera.height):
+        raise ValueError(f"depth image is {w} x {h}, camera is {camera.width} x {camera.height}")
+    idx = np.flatnonzero(depth.reshape(-1) > 0)
+    z = depth.reshape(-1)[idx].astype(np.float64)
+    v, u = np.divmod(idx, w)
+    pts = np.stack([(u - camera.cx) * z / camera.fx, (v - camera.cy) * z / camera.fy, z], axis=1)
+    if world:
+        T = camera.T_world_camera
+        pts = pts @ T[:3, :3].T + T[:3, 3]
+    return pts.astype(np.float32), idx
+
+
+def segment_points(points: np.ndarray, ids: np.ndarray) -> dict[int, np.ndarray]:
+    """Split a cloud by instance id: id -> ``(N_id, 3)`` points (background id 0 left out)."""
+    order = np.argsort(ids, kind="stable")
+    ids_sorted = ids[order]
+    uniq, start = np.unique(ids_sorted, return_index=True)
+    parts = np.split(points[order], start[1:])
+    return {int(i): p for i, p in zip(uniq, parts) if i != 0}
+
+
+def to_open3d(points: np.ndarray, *, voxel_size: float | None = None, normals: bool = False, radius: float = 0.01):
+    """An open3d PointCloud of ``points (N, 3)``, optionally voxel-downsampled and with estimated normals."""
+    import open3d as o3d
+
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=np.float64)))
+    if voxel_size:
+        pc = pc.voxel_down_sample(voxel_size)
+    if normals:
+        pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=30))
+    return pc

@@ -1,0 +1,109 @@
+import numpy as np
+import pytest
+
+render = pytest.importorskip("render")
+o3d = pytest.importorskip("open3d")
+
+from render import Camera, Renderer, RenderError, RenderItem, look_at, realsense_d435  # noqa: E402
+from scenegen import demo_asset, demo_table, make_scene  # noqa: E402
+from scenegen.views import read_view, render_items, render_views, scene_cameras  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def scene():
+    objs = [demo_asset(n) for n in ("mug", "bowl", "bottle", "box", "cylinder")]
+    return make_scene(demo_table(), objs, rng=np.random.default_rng(4))
+
+
+@pytest.fixture(scope="module")
+def renderer(scene):
+    with Renderer(render_items(scene)) as r:
+        yield r
+
+
+def _raycast(scene, camera):
+    rs = o3d.t.geometry.RaycastingScene()
+    ids = {}
+    for k, o in enumerate(scene.objects):
+        m = o.mesh_world
+        g = rs.add_triangles(o3d.core.Tensor(m.vertices.astype(np.float32)), o3d.core.Tensor(m.faces.astype(np.uint32)))
+        ids[g] = k + 1
+    origins, dirs = camera.pixel_rays()
+    ans = rs.cast_rays(o3d.core.Tensor(np.concatenate([origins, dirs], 1).astype(np.float32)))
+    t = ans["t_hit"].numpy().copy()
+    g = ans["geometry_ids"].numpy().copy()
+    hit = np.isfinite(t)
+    depth = np.where(hit, t * (dirs @ camera.T_world_camera[:3, 2]), 0).reshape(camera.height, camera.width)
+    lut = np.zeros(max(ids) + 2, dtype=np.int32)
+    for gi, k in ids.items():
+        lut[gi] = k
+    mask = np.where(hit, lut[np.where(hit, g, 0).astype(np.int64)], 0).reshape(camera.height, camera.width)
+    return depth, mask, rs
+
+
+CAMERAS = {
+    "d435": lambda T: realsense_d435(T),
+    "off-centre, non-square": lambda T: Camera(fx=520.0, fy=480.0, cx=230.3, cy=170.8, width=500, height=300, T_world_camera=T),
+}
+
+
+@pytest.mark.parametrize("kind", list(CAMERAS))
+def test_depth_mask_and_points_against_ray_casting(scene, renderer, kind):
+    cams = scene_cameras(scene, 2, rng=np.random.default_rng(1), camera=CAMERAS[kind](np.eye(4)))
+    for cam in cams:
+        obs = renderer.render(cam)
+        ref_depth, ref_mask, rs = _raycast(scene, cam)
+        assert obs.depth.dtype == np.float32 and obs.mask.dtype == np.int32
+        assert obs.depth.shape == (cam.height, cam.width)
+        assert np.mean(np.abs(obs.depth - ref_depth) <= 1e-4) >= 0.999
+        assert np.mean(obs.mask != ref_mask) <= 1e-4
+        np.testing.assert_array_equal(obs.depth > 0, obs.mask > 0)  # mask and depth agree
+        assert (obs.depth > 0).mean() > 0.05  # the scene is in view
+        d = rs.compute_distance(o3d.core.Tensor(obs.points_world)).numpy().copy()
+        assert np.median(d) <= 5e-4
+        np.testing.assert_array_equal(obs.point_ids, obs.mask.reshape(-1)[obs.pixel_index])
+        assert set(np.unique(obs.point_ids)) <= set(range(1, len(scene.objects) + 1))
+
+
+def test_same_seed_same_images(scene, renderer, tmp_path):
+    a = render_views(scene, tmp_path / "a", 2, rng=np.random.default_rng(9))
+    b = render_views(scene, tmp_path / "b", 2, rng=np.random.default_rng(9))
+    for pa, pb in zip(a, b):
+        assert pa.read_bytes() == pb.read_bytes()
+        assert pa.with_name(pa.stem + "_depth.png").read_bytes() == pb.with_name(pb.stem + "_depth.png").read_bytes()
+    v = read_view(a[0])
+    assert v["depth"].shape == (480, 640) and v["K"].shape == (3, 3) and v["T_world_camera"].shape == (4, 4)
+    assert v["points_world"].shape[1] == 3 and len(v["points_world"]) == len(v["point_ids"]) == (v["depth"] > 0).sum()
+    from PIL import Image
+
+    png = np.array(Image.open(a[0].with_name("view_000_depth.png")))
+    assert png.dtype == np.uint16
+    np.testing.assert_allclose(png / 1000.0, v["depth"], atol=5e-4 + 1e-9)
+
+
+def test_cameras_are_free_and_look_at_the_table(scene):
+    cams = scene_cameras(scene, 20, rng=np.random.default_rng(3))
+    for c in cams:
+        assert c.T_world_camera[2, 3] > scene.surfaces[0].height  # above the table
+        fwd = c.T_world_camera[:3, 2]
+        assert fwd[2] < 0  # looking down
+
+
+def test_bad_cameras_and_scenes():
+    with pytest.raises(ValueError, match="fx must be a positive"):
+        Camera(fx=0, fy=1, cx=1, cy=1, width=10, height=10)
+    with pytest.raises(ValueError, match="size"):
+        Camera(fx=1, fy=1, cx=1, cy=1, width=0, height=10)
+    T = look_at([1, 0, 1], [0, 0, 0])
+    T[:3, :3] *= 2
+    with pytest.raises(ValueError, match="not a rigid"):
+        realsense_d435(T)
+    with pytest.raises(ValueError, match="empty"):
+        Renderer([])
+
+
+def test_missing_egl_device_is_a_clear_error(monkeypatch):
+    monkeypatch.setenv("EGL_DEVICE_ID", "99")
+    box = demo_asset("box")
+    with pytest.raises(RenderError, match="libegl1"):
+        Renderer([RenderItem(box.mesh, np.eye(4), 1)])
