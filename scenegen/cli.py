@@ -101,7 +101,17 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--num", type=_positive(int), default=2000)
     s.add_argument("--out", required=True, metavar="OBJECT.h5")
     s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--label", action="store_true", help="also label the grasps with the Warp shake simulator")
+    s.add_argument("--device", default="cpu", help="simulator device: cpu or cuda[:N]")
     _add_object_options(s)
+
+    lg = sub.add_parser("label-grasps", help="label grasps of an ACRONYM .h5 file with the Warp shake simulator")
+    lg.add_argument("grasp_file", metavar="OBJECT.h5")
+    lg.add_argument("--relabel", action="store_true", help="label every grasp, not only those without a label")
+    lg.add_argument("--device", default="cpu", help="cpu or cuda[:N]")
+    lg.add_argument("--workers", type=_positive(int), help="CPU processes (default: one per core)")
+    lg.add_argument("--chunk", type=_positive(int), default=512, help="grasps labelled between two saves")
+    lg.add_argument("--mesh-root", metavar="DIR", help="root that object/file is relative to")
     return p
 
 
@@ -172,6 +182,47 @@ def _render_scene(args) -> int:
     return 0
 
 
+def _label(asset, grasp_file, path: Path, *, relabel: bool, device: str, workers=None, chunk: int = 512) -> int:
+    """Fill the simulator's qualities of ``grasp_file`` chunk by chunk, saving atomically after each."""
+    from tqdm import tqdm
+
+    from labels import write_grasp_file
+    from sim import QUALITY_KEYS, SOURCE, shake
+
+    g = grasp_file.grasps
+    n = len(g)
+    q = g.qualities.setdefault(SOURCE, {})
+    if "object_in_gripper" not in q or relabel:
+        for k in QUALITY_KEYS:
+            q[k] = np.full(n, -1, np.int64) if "motion" not in k else np.full(n, np.nan)
+    todo = np.flatnonzero(np.asarray(q["object_in_gripper"]) < 0)
+    if len(todo) == 0:
+        print(f"{path}: all {n} grasps already labelled (use --relabel)")
+        return 0
+    t0 = time.perf_counter()
+    with tqdm(total=len(todo), desc="shake", unit="grasp", disable=None) as bar:
+        for s in range(0, len(todo), chunk):
+            idx = todo[s : s + chunk]
+            out = shake(asset, g.transforms[idx], device=device, workers=workers)
+            for k in QUALITY_KEYS:
+                q[k][idx] = out[k]
+            write_grasp_file(path, grasp_file)  # atomic; a rerun resumes from the unlabelled grasps
+            bar.update(len(idx))
+    ok = np.asarray(q["object_in_gripper"]) > 0
+    print(f"labelled {len(todo)} grasps of {path} in {time.perf_counter() - t0:.1f} s: {ok.mean():.3f} succeed (source {SOURCE!r})")
+    return 0
+
+
+def _label_grasps(args) -> int:
+    from labels import read_grasp_file
+    from scenegen.assets import load_asset
+
+    path = Path(args.grasp_file)
+    gf = read_grasp_file(path)
+    asset = load_asset(path, mesh_root=args.mesh_root)
+    return _label(asset, gf, path, relabel=args.relabel, device=args.device, workers=args.workers, chunk=args.chunk)
+
+
 def _sample_grasps(args) -> int:
     from scenegen.assets import load_asset
     from scenegen.pipeline import grasp_file_for, relative_mesh_file, sample_object_grasps
@@ -185,8 +236,11 @@ def _sample_grasps(args) -> int:
     root = Path(o.mesh_root) if o.mesh_root else out.resolve().parent.parent
     mesh_file = relative_mesh_file(args.mesh, root)
     grasps = sample_object_grasps(asset, num=args.num, rng=rng)
-    write_grasp_file(out, grasp_file_for(asset, grasps, mesh_file=mesh_file))
+    gf = grasp_file_for(asset, grasps, mesh_file=mesh_file)
+    write_grasp_file(out, gf)
     print(f"wrote {len(grasps)} grasps of {args.mesh} (scale {asset.scale:.6g}) to {out} in {time.perf_counter() - t0:.2f} s")
+    if args.label:
+        return _label(asset, gf, out, relabel=True, device=args.device)
     return 0
 
 
@@ -194,7 +248,12 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``scenegen`` command."""
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    handlers = {"make-scene": _make_scene, "sample-grasps": _sample_grasps, "render": _render_scene}
+    handlers = {
+        "make-scene": _make_scene,
+        "sample-grasps": _sample_grasps,
+        "label-grasps": _label_grasps,
+        "render": _render_scene,
+    }
     try:
         return handlers[args.command](args)
     except KeyboardInterrupt:

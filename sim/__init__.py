@@ -1,1 +1,9 @@
-"""sim package."""
+"""The Warp shake simulator: labels grasps by closing the fingers and shaking, one environment per grasp.
+
+Warp loads only when :func:`shake` runs. Imports ``labels`` only.
+"""
+
+from sim.config import ShakeConfig
+from sim.shake import QUALITY_KEYS, SOURCE, shake
+
+__all__ = ["ShakeConfig", "shake", "SOURCE", "QUALITY_KEYS"]

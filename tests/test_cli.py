@@ -3,6 +3,7 @@ import sys
 from pathlib import Path
 
 import h5py
+import numpy as np
 import pytest
 import trimesh
 
@@ -78,3 +79,25 @@ def test_sample_grasps_command(tmp_path):
     gf = read_grasp_file(out)
     assert len(gf.grasps) == 100 and gf.grasps.success() is None
     assert gf.object.file == "demo:box" and gf.object.density == 150.0
+
+
+def test_sample_and_label_grasps(tmp_path):
+    out = tmp_path / "grasps" / "cube.h5"
+    r = run("sample-grasps", "demo:cylinder", "--num", "12", "--out", str(out), "--label")
+    assert r.returncode == 0, r.stderr
+    from labels import read_grasp_file
+
+    gf = read_grasp_file(out)
+    warp = gf.grasps.qualities["warp"]
+    assert "flex" not in gf.grasps.qualities
+    assert set(np.unique(warp["object_in_gripper"])) <= {0, 1}
+    assert np.isfinite(warp["object_motion_during_closing_linear"]).all()
+    r = run("label-grasps", str(out))
+    assert r.returncode == 0 and "already labelled" in r.stdout
+
+
+def test_label_grasps_bad_file(tmp_path):
+    bad = tmp_path / "bad.h5"
+    bad.write_bytes(b"nope")
+    r = run("label-grasps", str(bad))
+    assert r.returncode == 2 and "bad.h5: not a readable HDF5" in r.stderr and "Traceback" not in r.stderr

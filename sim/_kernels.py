@@ -1,0 +1,237 @@
+"""Warp kernels of the shake simulator: one thread per environment (grasp), one launch per step.
+
+Frame: the gripper's initial frame (ACRONYM convention: z approach, x closing). The hand is kinematic;
+the two fingers are velocity-controlled prismatic joints along x; the object is a free rigid body whose
+surface is a set of points. Contact: penalty normal force with damping and regularised Coulomb friction
+between object points and the hand's boxes.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+TWO_PI = 6.283185307179586
+
+
+@wp.func
+def box_penetration(p: wp.vec3, lo: wp.vec3, hi: wp.vec3, margin: float):
+    """Depth of ``p`` inside the box grown by ``margin`` (< 0 outside) and the outward normal of the nearest face."""
+    d0 = p[0] - (lo[0] - margin)
+    d1 = (hi[0] + margin) - p[0]
+    d2 = p[1] - (lo[1] - margin)
+    d3 = (hi[1] + margin) - p[1]
+    d4 = p[2] - (lo[2] - margin)
+    d5 = (hi[2] + margin) - p[2]
+    depth = d0
+    n = wp.vec3(-1.0, 0.0, 0.0)
+    if d1 < depth:
+        depth = d1
+        n = wp.vec3(1.0, 0.0, 0.0)
+    if d2 < depth:
+        depth = d2
+        n = wp.vec3(0.0, -1.0, 0.0)
+    if d3 < depth:
+        depth = d3
+        n = wp.vec3(0.0, 1.0, 0.0)
+    if d4 < depth:
+        depth = d4
+        n = wp.vec3(0.0, 0.0, -1.0)
+    if d5 < depth:
+        depth = d5
+        n = wp.vec3(0.0, 0.0, 1.0)
+    return depth, n
+
+
+@wp.func
+def hand_pose(t: float, t_shake: float, t_rot: float, t_end: float, amp: float, freq: float, rot_amp: float, pivot: wp.vec3):
+    """Hand rotation, translation, linear velocity (at the origin) and angular velocity at time t."""
+    q = wp.quat_identity()
+    x = wp.vec3(0.0, 0.0, 0.0)
+    v = wp.vec3(0.0, 0.0, 0.0)
+    w = wp.vec3(0.0, 0.0, 0.0)
+    om = TWO_PI * freq
+    if t >= t_shake and t < t_rot:
+        s = t - t_shake
+        x = wp.vec3(0.0, 0.0, amp * wp.sin(om * s))
+        v = wp.vec3(0.0, 0.0, amp * om * wp.cos(om * s))
+    if t >= t_rot:
+        s = wp.min(t, t_end) - t_rot
+        theta = rot_amp * wp.sin(om * s)
+        q = wp.quat_from_axis_angle(wp.vec3(1.0, 0.0, 0.0), theta)
+        w = wp.vec3(rot_amp * om * wp.cos(om * s), 0.0, 0.0)
+        # rotation about the pivot: x = pivot - R pivot; velocity of the frame origin = w x (0 - pivot)
+        x = pivot - wp.quat_rotate(q, pivot)
+        v = wp.cross(w, -pivot)
+    return q, x, v, w
+
+
+@wp.kernel
+def step(
+    points: wp.array(dtype=wp.vec3),
+    env_points: wp.array2d(dtype=int),
+    env_counts: wp.array(dtype=int),
+    env_share: wp.array(dtype=float),
+    palm_lo: wp.vec3,
+    palm_hi: wp.vec3,
+    finger_size: wp.vec3,
+    finger_z: wp.vec2,
+    open_width: float,
+    pivot: wp.vec3,
+    mass: float,
+    inertia_body: wp.mat33,
+    inertia_body_inv: wp.mat33,
+    mu: float,
+    k_point: float,
+    c_point: float,
+    friction_k: float,
+    friction_c: float,
+    force_threshold: float,
+    close_speed: float,
+    dt: float,
+    n_close: int,
+    n_shake: int,
+    n_rot: int,
+    n_end: int,
+    amp: float,
+    freq: float,
+    rot_amp: float,
+    touch: float,
+    # state
+    x: wp.array(dtype=wp.vec3),
+    q: wp.array(dtype=wp.quat),
+    v: wp.array(dtype=wp.vec3),
+    w: wp.array(dtype=wp.vec3),
+    fingers: wp.array(dtype=wp.vec2),
+    finger_force: wp.array(dtype=wp.vec2),
+    step_index: wp.array(dtype=int),
+    anchors: wp.array2d(dtype=wp.vec3),
+    # records
+    pose_closed_x: wp.array(dtype=wp.vec3),
+    pose_closed_q: wp.array(dtype=wp.quat),
+    touches: wp.array(dtype=wp.vec2),
+    started_in_collision: wp.array(dtype=int),
+    non_finite: wp.array(dtype=int),
+):
+    e = wp.tid()
+    k = step_index[e]
+    if k >= n_end or non_finite[e] != 0:
+        return
+    t = float(k) * dt
+    hq, hx, hv, hw = hand_pose(t, float(n_shake) * dt, float(n_rot) * dt, float(n_end) * dt, amp, freq, rot_amp, pivot)
+    hq_inv = wp.quat_inverse(hq)
+    kp = k_point * env_share[e]
+    cp = c_point * env_share[e]
+    kf = friction_k * env_share[e]
+    cf = friction_c * env_share[e]
+
+    # finger velocity controller: close at close_speed until the finger's force reaches the threshold
+    s = fingers[e]
+    ff = finger_force[e]
+    ds = wp.vec2(0.0, 0.0)
+    if k < n_close:
+        if ff[0] < force_threshold and s[0] > 0.0:
+            ds = wp.vec2(-close_speed, ds[1])
+        if ff[1] < force_threshold and s[1] > 0.0:
+            ds = wp.vec2(ds[0], -close_speed)
+
+    xe = x[e]
+    qe = q[e]
+    ve = v[e]
+    we = w[e]
+    force = wp.vec3(0.0, 0.0, 0.0)
+    torque = wp.vec3(0.0, 0.0, 0.0)
+    fr = float(0.0)
+    fl = float(0.0)
+    tr = int(0)
+    tl = int(0)
+    collided = int(0)
+    th = finger_size[0]
+    hw_y = 0.5 * finger_size[1]
+    r_lo = wp.vec3(s[0], -hw_y, finger_z[0])
+    r_hi = wp.vec3(s[0] + th, hw_y, finger_z[1])
+    l_lo = wp.vec3(-s[1] - th, -hw_y, finger_z[0])
+    l_hi = wp.vec3(-s[1], hw_y, finger_z[1])
+    for j in range(env_counts[e]):
+        r = wp.quat_rotate(qe, points[env_points[e, j]])
+        p = xe + r
+        ph = wp.quat_rotate(hq_inv, p - hx)  # point in the hand frame
+        u = anchors[e, j]  # the point's static-friction spring extension (world frame)
+        in_contact = int(0)
+        for b in range(3):
+            lo = palm_lo
+            hi = palm_hi
+            fvel = float(0.0)
+            if b == 1:
+                lo = r_lo
+                hi = r_hi
+                fvel = ds[0]
+            if b == 2:
+                lo = l_lo
+                hi = l_hi
+                fvel = -ds[1]
+            depth, nh = box_penetration(ph, lo, hi, touch)
+            if depth <= 0.0:
+                continue
+            if b == 1:
+                tr = 1
+            if b == 2:
+                tl = 1
+            depth = depth - touch
+            if depth <= 0.0:
+                continue
+            collided = 1
+            n = wp.quat_rotate(hq, nh)
+            v_box = hv + wp.cross(hw, p) + wp.quat_rotate(hq, wp.vec3(fvel, 0.0, 0.0))
+            v_rel = ve + wp.cross(we, r) - v_box
+            vn = wp.dot(v_rel, n)
+            fn = wp.max(kp * depth - cp * vn, 0.0)
+            vt = v_rel - vn * n
+            f = fn * n
+            if in_contact == 0:
+                # spring-Coulomb friction: the tangential spring stretches with the sliding velocity and
+                # is capped at the friction cone (slip)
+                in_contact = 1
+                u = u - wp.dot(u, n) * n + vt * dt
+                ft = -kf * u - cf * vt
+                ftn = wp.length(ft)
+                cap = mu * fn
+                if ftn > cap:
+                    ft = ft * (cap / ftn)
+                    u = -(ft + cf * vt) / kf
+                f = f + ft
+            force = force + f
+            torque = torque + wp.cross(r, f)
+            if b == 1:
+                fr = fr + fn * wp.abs(nh[0])
+            if b == 2:
+                fl = fl + fn * wp.abs(nh[0])
+        if in_contact == 0:
+            u = wp.vec3(0.0, 0.0, 0.0)
+        anchors[e, j] = u
+
+    if k == 0 and collided != 0:
+        started_in_collision[e] = 1
+    # integrate the object (semi-implicit Euler), world inertia from the body inertia
+    ve = ve + force * (dt / mass)
+    wb = wp.quat_rotate_inv(qe, we)
+    tb = wp.quat_rotate_inv(qe, torque)
+    wb = wb + inertia_body_inv * (tb - wp.cross(wb, inertia_body * wb)) * dt
+    we = wp.quat_rotate(qe, wb)
+    xe = xe + ve * dt
+    qe = wp.normalize(qe + wp.quat(we[0], we[1], we[2], 0.0) * qe * (0.5 * dt))
+    s = wp.vec2(wp.max(s[0] + ds[0] * dt, 0.0), wp.max(s[1] + ds[1] * dt, 0.0))
+    finite = wp.isfinite(xe) and wp.isfinite(ve) and wp.isfinite(we) and wp.isfinite(qe)
+    if not finite:
+        non_finite[e] = 1
+    x[e] = xe
+    q[e] = qe
+    v[e] = ve
+    w[e] = we
+    fingers[e] = s
+    finger_force[e] = wp.vec2(fr, fl)
+    touches[e] = wp.vec2(float(tr), float(tl))
+    if k + 1 == n_close:
+        # the object's pose in the hand frame at the end of closing (the hand is still at rest here)
+        pose_closed_x[e] = xe
+        pose_closed_q[e] = qe
+    step_index[e] = k + 1

@@ -1,0 +1,76 @@
+"""The shake simulator's parameters: one record, every field documented, with defaults."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+__all__ = ["ShakeConfig"]
+
+
+@dataclass(frozen=True)
+class ShakeConfig:
+    """Parameters of the shake simulation (SI units).
+
+    The schedule: closing for ``close_margin * (max_aperture / 2) / close_speed`` (time for a finger to
+    close fully, with a margin), ``settle_time`` holding still, ``shake_time`` of oscillation along the
+    approach axis (gripper z), then ``shake_time`` of rotation about the axis through the grasp centre
+    parallel to the finger joints (gripper x).
+
+    Attributes:
+        dt: time step (s).
+        close_margin: closing lasts this many times the time a finger needs to close fully.
+        settle_time: hold after closing, before the shake (s).
+        shake_time: duration of each of the two shake phases (s).
+        close_speed: finger speed of the velocity controller while closing (m/s, per finger).
+        grip_acceleration: a finger stops when its contact force reaches ``mass * grip_acceleration``
+            (N per kg); forces scale with the object's mass, so labels do not depend on units of mass.
+        shake_amplitude: amplitude of the translation along the approach axis (m).
+        shake_frequency: frequency of both shake motions (Hz).
+        rotation_amplitude: amplitude of the rotation about the finger-joint axis (rad).
+        contact_frequency: natural frequency of the penalty contact over a patch of ``contact_area``
+            (rad/s): each surface point carries stiffness ``mass * contact_frequency**2 * a / contact_area``,
+            ``a`` the surface area per point, so stiffness does not depend on the number of points.
+        contact_area: the contact patch area the frequency refers to (m^2).
+        contact_damping: damping ratio of the penalty contact.
+        friction_stiffness_ratio: spring-Coulomb friction: each contact point carries a tangential spring
+            (stiffness and damping this ratio times the normal ones) that sticks until its force reaches
+            ``mu * f_n``, then slides on the friction cone.
+        finger_tip_inset: the fingers' contact pads end this far short of the fingertips (m): the real
+            Panda fingertip is rounded and tapered, so the last millimetres of the box model hold nothing.
+        touch_distance: a finger touches the object if an object point is within this distance of it (m).
+        cloud_points: surface points sampled on the object (area-weighted).
+        points: at most this many of them per grasp: those near the fingers and palm at the start.
+        reach: how far outside the finger region (gripper frame) points are kept (m).
+        seed: seed of the surface point sampling.
+    """
+
+    dt: float = 1e-3
+    close_margin: float = 1.25
+    settle_time: float = 0.05
+    shake_time: float = 0.5
+    close_speed: float = 0.2
+    grip_acceleration: float = 30.0
+    shake_amplitude: float = 0.03
+    shake_frequency: float = 2.0
+    rotation_amplitude: float = 0.8
+    contact_frequency: float = 400.0
+    contact_area: float = 1e-3
+    contact_damping: float = 0.5
+    friction_stiffness_ratio: float = 0.5
+    finger_tip_inset: float = 0.0
+    touch_distance: float = 0.001
+    cloud_points: int = 20000
+    points: int = 768
+    reach: float = 0.03
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for k, v in asdict(self).items():
+            if k in ("seed", "finger_tip_inset"):
+                continue
+            if not (v > 0):
+                raise ValueError(f"ShakeConfig.{k} must be > 0, got {v}")
+
+    def close_time(self, max_aperture: float) -> float:
+        """Duration of the closing phase for a gripper of ``max_aperture`` (s)."""
+        return self.close_margin * (max_aperture / 2) / self.close_speed

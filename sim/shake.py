@@ -1,0 +1,254 @@
+"""Host-side API of the Warp shake simulator: labels grasps the way ACRONYM's FleX runs did.
+
+``shake(asset, grasps)`` runs one environment per grasp, all grasps of an object in one kernel launch per
+step (:mod:`sim._kernels`), and returns ACRONYM-style quality arrays. On CPU the batch is split over
+processes (Warp's CPU kernels run on one thread); on CUDA the step loop is captured as a CUDA graph.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from labels import GraspSet, Gripper, panda
+from labels.antipodal import sample_surface
+from sim.config import ShakeConfig
+
+__all__ = ["shake", "SOURCE", "QUALITY_KEYS"]
+
+log = logging.getLogger(__name__)
+
+#: The label source name our simulator writes under (never "flex").
+SOURCE = "warp"
+QUALITY_KEYS = (
+    "object_in_gripper",
+    "object_motion_during_closing_linear",
+    "object_motion_during_closing_angular",
+    "object_motion_during_shaking_linear",
+    "object_motion_during_shaking_angular",
+    "started_in_collision",
+    "non_finite",
+)
+
+
+def _angle(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
+    """Rotation angle (rad) between quaternions ``(N, 4)`` (x, y, z, w)."""
+    dot = np.abs(np.sum(qa * qb, axis=1))
+    return 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))
+
+
+def _select_points(
+    cloud: np.ndarray, T_g_o: np.ndarray, gripper: Gripper, config: ShakeConfig, area: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per environment, the cloud points that can reach the fingers: those within ``config.reach`` of the
+    finger region (gripper frame, at the start), at most ``config.points`` of them, evenly thinned.
+
+    Returns:
+        ``(N, P)`` int indices into ``cloud`` (-1 padded), ``(N,)`` counts, and ``(N,)`` the surface area
+        one point stands for in each environment (m^2).
+    """
+    lo = np.array([-gripper.max_aperture / 2 - gripper.finger_size[0], -gripper.finger_size[1] / 2, gripper.finger_z[0]]) - config.reach
+    hi = np.array([gripper.max_aperture / 2 + gripper.finger_size[0], gripper.finger_size[1] / 2, gripper.finger_z[1]]) + config.reach
+    lo[2] = float(gripper.palm_boxes[:, 0, 2].min())  # down to the palm
+    rows = []
+    for T in T_g_o:
+        p = cloud @ T[:3, :3].T + T[:3, 3]
+        rows.append(np.flatnonzero(np.all((p >= lo) & (p <= hi), axis=1)))
+    # thin each environment on its own, so results do not depend on how grasps are batched
+    steps = np.array([max(1, int(np.ceil(len(r) / config.points))) for r in rows], dtype=np.int64)
+    rows = [r[::k] for r, k in zip(rows, steps)]
+    width = max(1, max((len(r) for r in rows), default=1))
+    out = np.full((len(rows), width), -1, dtype=np.int32)
+    for i, r in enumerate(rows):
+        out[i, : len(r)] = r
+    return out, np.array([len(r) for r in rows], dtype=np.int32), (area / len(cloud)) * steps.astype(np.float32)
+
+
+def _run(
+    mesh_vertices: np.ndarray,
+    mesh_faces: np.ndarray,
+    mass: float,
+    com: np.ndarray,
+    inertia: np.ndarray,
+    friction: float,
+    T_object_gripper: np.ndarray,
+    config: ShakeConfig,
+    gripper: Gripper,
+    device: str,
+) -> dict[str, np.ndarray]:
+    """One batch on one device (runs in this process)."""
+    import trimesh
+    import warp as wp
+
+    from sim import _kernels
+
+    wp.config.log_level = max(wp.config.log_level, wp.LOG_ERROR)  # no banner or load messages
+    wp.init()
+    n = len(T_object_gripper)
+    mesh = trimesh.Trimesh(mesh_vertices, mesh_faces, process=False)
+    pts, _ = sample_surface(mesh, config.cloud_points, np.random.default_rng(config.seed))
+    body_pts = (pts - com).astype(np.float32)
+    T_g_o = np.linalg.inv(T_object_gripper)
+    env_points, env_counts, area_per_point = _select_points(pts, T_g_o, gripper, config, float(mesh.area))
+    x0 = (T_g_o[:, :3, :3] @ com + T_g_o[:, :3, 3]).astype(np.float32)
+    q0 = Rotation.from_matrix(T_g_o[:, :3, :3]).as_quat().astype(np.float32)  # x, y, z, w
+    with wp.ScopedDevice(device):
+        points = wp.array(body_pts, dtype=wp.vec3)
+        env_points_wp = wp.array(env_points, dtype=int)
+        env_counts_wp = wp.array(env_counts, dtype=int)
+        x = wp.array(x0, dtype=wp.vec3)
+        q = wp.array(q0, dtype=wp.quat)
+        v = wp.zeros(n, dtype=wp.vec3)
+        w = wp.zeros(n, dtype=wp.vec3)
+        half = gripper.max_aperture / 2
+        fingers = wp.array(np.full((n, 2), half, np.float32), dtype=wp.vec2)
+        finger_force = wp.zeros(n, dtype=wp.vec2)
+        step_index = wp.zeros(n, dtype=int)
+        anchors = wp.zeros(env_points.shape, dtype=wp.vec3)
+        closed_x = wp.array(x0, dtype=wp.vec3)
+        closed_q = wp.array(q0, dtype=wp.quat)
+        touches = wp.zeros(n, dtype=wp.vec2)
+        started = wp.zeros(n, dtype=int)
+        bad = wp.zeros(n, dtype=int)
+        dt = config.dt
+        n_close = int(round(config.close_time(gripper.max_aperture) / dt))
+        n_shake = n_close + int(round(config.settle_time / dt))
+        n_rot = n_shake + int(round(config.shake_time / dt))
+        n_end = n_rot + int(round(config.shake_time / dt))
+        # per-point stiffness and damping for a point that stands for the whole reference patch; each
+        # environment scales them by the patch fraction its points stand for
+        k_point = mass * config.contact_frequency**2
+        c_point = 2.0 * config.contact_damping * mass * config.contact_frequency
+        share = wp.array((area_per_point / config.contact_area).astype(np.float32), dtype=float)
+        args = [
+            points,
+            env_points_wp,
+            env_counts_wp,
+            share,
+            wp.vec3(*gripper.palm_boxes[0, 0]),
+            wp.vec3(*gripper.palm_boxes[0, 1]),
+            wp.vec3(*gripper.finger_size),
+            wp.vec2(gripper.finger_z[0], gripper.finger_z[1] - config.finger_tip_inset),
+            float(gripper.max_aperture),
+            wp.vec3(0.0, 0.0, gripper.tcp_depth),
+            float(mass),
+            wp.mat33(*np.asarray(inertia, dtype=np.float32).reshape(-1)),
+            wp.mat33(*np.linalg.inv(inertia).astype(np.float32).reshape(-1)),
+            float(friction),
+            float(k_point),
+            float(c_point),
+            float(k_point * config.friction_stiffness_ratio),
+            float(c_point * config.friction_stiffness_ratio),
+            float(mass * config.grip_acceleration),
+            float(config.close_speed),
+            float(dt),
+            n_close,
+            n_shake,
+            n_rot,
+            n_end,
+            float(config.shake_amplitude),
+            float(config.shake_frequency),
+            float(config.rotation_amplitude),
+            float(config.touch_distance),
+            x, q, v, w, fingers, finger_force, step_index, anchors, closed_x, closed_q, touches, started, bad,
+        ]
+        launch = lambda: wp.launch(_kernels.step, dim=n, inputs=args)  # noqa: E731
+        if wp.get_device().is_cuda:
+            launch()  # compile and load before capture
+            step_index.zero_()
+            x.assign(x0), q.assign(q0), v.zero_(), w.zero_(), fingers.assign(np.full((n, 2), half, np.float32))
+            finger_force.zero_(), touches.zero_(), started.zero_(), bad.zero_(), anchors.zero_()
+            with wp.ScopedCapture() as capture:
+                for _ in range(n_end):
+                    launch()
+            wp.capture_launch(capture.graph)
+        else:
+            for _ in range(n_end):
+                launch()
+        wp.synchronize()
+        xe, qe = x.numpy(), q.numpy()
+        xc, qc = closed_x.numpy(), closed_q.numpy()
+        tch = touches.numpy()
+        non_finite = bad.numpy().astype(bool) | ~np.isfinite(xe).all(axis=1)
+    held = (tch[:, 0] > 0) & (tch[:, 1] > 0) & ~non_finite
+    return {
+        "object_in_gripper": held.astype(np.int64),
+        "object_motion_during_closing_linear": np.linalg.norm(xc - x0, axis=1).astype(np.float64),
+        "object_motion_during_closing_angular": _angle(qc, q0).astype(np.float64),
+        "object_motion_during_shaking_linear": np.where(non_finite, np.inf, np.linalg.norm(xe - xc, axis=1)).astype(np.float64),
+        "object_motion_during_shaking_angular": np.where(non_finite, np.inf, _angle(qe, qc)).astype(np.float64),
+        "started_in_collision": started.numpy().astype(np.int64),
+        "non_finite": non_finite.astype(np.int64),
+    }
+
+
+def shake(
+    asset,
+    grasps: GraspSet | np.ndarray,
+    *,
+    config: ShakeConfig = ShakeConfig(),
+    device: str = "cpu",
+    gripper: Gripper | None = None,
+    workers: int | None = None,
+    batch: int = 512,
+    progress: Callable[[int], None] | None = None,
+) -> dict[str, np.ndarray]:
+    """Label grasps by simulation.
+
+    Args:
+        asset: the object: anything with ``mesh`` (trimesh, object frame, m), ``mass`` (kg), ``com``
+            ``(3,)``, ``inertia`` ``(3, 3)`` about the COM (kg m^2) and ``friction`` (e.g. ``scenegen.ObjectAsset``).
+        grasps: a :class:`labels.GraspSet` or ``(N, 4, 4)`` ``T_object_gripper``.
+        config: simulation parameters.
+        device: ``"cpu"`` or a CUDA device (``"cuda"``, ``"cuda:0"``).
+        gripper: the gripper (default Panda).
+        workers: CPU processes (default: one per core); ignored on CUDA.
+        batch: grasps per kernel batch on CPU (per process task).
+        progress: called with the number of grasps done.
+
+    Returns:
+        Quality arrays, each ``(N,)``: ``object_in_gripper`` (int64 0/1), object motion relative to the
+        hand during closing and shaking, linear (m) and angular (rad), ``started_in_collision`` and
+        ``non_finite`` (int64 flags; a non-finite grasp is a failure with infinite shaking motion).
+    """
+    T = grasps.transforms if isinstance(grasps, GraspSet) else np.asarray(grasps, dtype=np.float64).reshape(-1, 4, 4)
+    gripper = gripper or panda()
+    n = len(T)
+    if n == 0:
+        return {k: np.zeros(0, np.float64 if "motion" in k else np.int64) for k in QUALITY_KEYS}
+    common = (
+        np.asarray(asset.mesh.vertices, dtype=np.float64),
+        np.asarray(asset.mesh.faces, dtype=np.int64),
+        float(asset.mass),
+        np.asarray(asset.com, dtype=np.float64),
+        np.asarray(asset.inertia, dtype=np.float64),
+        float(asset.friction),
+    )
+    if not device.startswith("cpu"):
+        out = _run(*common, T, config, gripper, device)
+        if progress:
+            progress(n)
+        return out
+    workers = workers or max(1, min(os.cpu_count() or 1, (n + batch - 1) // batch))
+    chunks = [T[s : s + batch] for s in range(0, n, batch)]
+    if workers == 1:
+        parts = []
+        for c in chunks:
+            parts.append(_run(*common, c, config, gripper, "cpu"))
+            if progress:
+                progress(sum(len(p["object_in_gripper"]) for p in parts))
+    else:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+            futures = [pool.submit(_run, *common, c, config, gripper, "cpu") for c in chunks]
+            parts = []
+            for f in futures:
+                parts.append(f.result())
+                if progress:
+                    progress(sum(len(p["object_in_gripper"]) for p in parts))
+    return {k: np.concatenate([p[k] for p in parts]) for k in QUALITY_KEYS}
