@@ -4,7 +4,7 @@
 # a scene from the built-in demo assets, written to out/scene.h5 (and out/scene.glb).
 set -euo pipefail
 cd "$(dirname "$0")"
-APT_PACKAGES="libegl1 libgl1-mesa-dri libgl1 libusb-1.0-0 libgomp1"
+APT_PACKAGES="libegl1 libgl1-mesa-dri libgl1 libusb-1.0-0 libgomp1 chromium"
 missing=""
 for p in $APT_PACKAGES; do dpkg -s "$p" >/dev/null 2>&1 || missing="$missing $p"; done
 if [ -n "$missing" ]; then

@@ -88,6 +88,7 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("--views", type=_non_negative_int, default=0, metavar="N", help="render N views of the new scene")
     m.add_argument("--views-out", metavar="DIR", help="folder for the views (default: <out>_views)")
     m.add_argument("--rgb", action="store_true", help="also render colour images")
+    m.add_argument("--view", action="store_true", help="open the new scene in the web viewer (Ctrl-C stops it)")
 
     r = sub.add_parser("render", help="render views of an existing scene file")
     r.add_argument("scene", metavar="SCENE.h5")
@@ -104,6 +105,14 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--label", action="store_true", help="also label the grasps with the Warp shake simulator")
     s.add_argument("--device", default="cpu", help="simulator device: cpu or cuda[:N]")
     _add_object_options(s)
+
+    vw = sub.add_parser("view", help="open a scene .h5, a grasp .h5 or a mesh in the web viewer")
+    vw.add_argument("path")
+    vw.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; 0.0.0.0 exposes it to the network)")
+    vw.add_argument("--port", type=int, default=8080)
+    vw.add_argument("--export", metavar="PAGE.html", help="write a self-contained HTML page instead of serving")
+    vw.add_argument("--max-grasps", type=_positive(int), default=200, help="grasps drawn per group at first")
+    vw.add_argument("--mesh-root", metavar="DIR", help="root that ACRONYM object/file paths are relative to")
 
     lg = sub.add_parser("label-grasps", help="label grasps of an ACRONYM .h5 file with the Warp shake simulator")
     lg.add_argument("grasp_file", metavar="OBJECT.h5")
@@ -158,6 +167,29 @@ def _make_scene(args) -> int:
     if n_grasps:
         print(f"grasps: {n_grasps} in the scene, {n_free} collision-free")
     print(f"wrote {args.out}" + (f" and {args.export}" if args.export else "") + f" in {dt:.2f} s")
+    if args.view:
+        _serve(args.out, host="127.0.0.1", port=8080, max_grasps=200)
+    return 0
+
+
+def _serve(path: str, *, host: str, port: int, max_grasps: int, mesh_root: str | None = None) -> None:
+    from viewer import Viewer, ViewerOptions, content_from_path
+
+    content = content_from_path(path, mesh_root=mesh_root)
+    v = Viewer(content, ViewerOptions(host=host, port=port, max_grasps=max_grasps))
+    print(f"viewer of {path} at {v.url} (Ctrl-C stops it)", flush=True)
+    v.serve_forever()
+
+
+def _view(args) -> int:
+    if args.export:
+        from viewer import ViewerOptions, content_from_path, export_html
+
+        content = content_from_path(args.path, mesh_root=args.mesh_root)
+        export_html(content, args.export, options=ViewerOptions(max_grasps=args.max_grasps))
+        print(f"wrote {args.export}")
+        return 0
+    _serve(args.path, host=args.host, port=args.port, max_grasps=args.max_grasps, mesh_root=args.mesh_root)
     return 0
 
 
@@ -253,6 +285,7 @@ def main(argv: list[str] | None = None) -> int:
         "sample-grasps": _sample_grasps,
         "label-grasps": _label_grasps,
         "render": _render_scene,
+        "view": _view,
     }
     try:
         return handlers[args.command](args)

@@ -1,0 +1,109 @@
+"""The viewer in a real browser: headless Debian Chromium driven by Playwright."""
+
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+playwright = pytest.importorskip("playwright.sync_api")
+pytest.importorskip("viser")
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+if not Path(CHROMIUM).exists():
+    pytest.skip("Debian's chromium is not installed (apt-get install chromium)", allow_module_level=True)
+
+from viewer import LABEL_COLORS, Viewer, ViewerOptions, content_from_path, export_html  # noqa: E402
+
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+OPTIONS = ViewerOptions(port=0, max_grasps=150, environment_map=False, shadows=False)
+
+
+def _count(png: bytes, label: str) -> int:
+    """Pixels of the 3D view (GUI panel and axes gizmo cropped off) close in hue to a label colour."""
+    import io
+
+    from PIL import Image
+
+    img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)[:, :440]
+    img = img[:-80] if img.shape[0] > 80 else img
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    if label == "success":
+        return int(((g > 120) & (g > 2 * r) & (g > 2 * b)).sum())
+    if label == "failure":
+        return int(((r > 120) & (r > 2.5 * g) & (r > 2.5 * b)).sum())
+    raise ValueError(label)
+
+
+def _wait_for(page, predicate, timeout=60.0):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        shot = page.screenshot()
+        if predicate(shot):
+            return shot
+        time.sleep(1.0)
+    return page.screenshot()
+
+
+@pytest.fixture(scope="module")
+def scene_path(tmp_path_factory, mug_table_scene):
+    from scenegen import add_scene_grasps, save_scene
+
+    add_scene_grasps(mug_table_scene)
+    return save_scene(tmp_path_factory.mktemp("view") / "mugs.h5", mug_table_scene)
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with playwright.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS, headless=True)
+        yield b
+        b.close()
+
+
+def test_viewer_shows_grasps_and_filters_by_label(scene_path, browser):
+    content = content_from_path(scene_path)
+    assert {"success", "failure", "collided"} <= set(np.concatenate([g.labels for g in content.grasps]))
+    v = Viewer(content, OPTIONS)
+    try:
+        assert v.url.startswith("http://127.0.0.1:")
+        # one batched node per (object, label) group, not one per grasp
+        assert len(v._grasp_nodes) <= len(content.grasps) * 4
+        page = browser.new_page(viewport={"width": 800, "height": 600})
+        page.goto(v.url)
+        shot = _wait_for(page, lambda s: _count(s, "success") > 30 and _count(s, "failure") > 30)
+        from PIL import Image
+        import io
+
+        arr = np.asarray(Image.open(io.BytesIO(shot)).convert("L"))
+        assert arr.std() > 10  # not blank
+        assert _count(shot, "success") > 30 and _count(shot, "failure") > 30
+        page.get_by_text("failure", exact=True).click()
+        t0 = time.time()
+        while v.label_boxes["failure"].value and time.time() - t0 < 20:
+            time.sleep(0.2)
+        assert v.label_boxes["failure"].value is False  # the server saw the click
+        assert not any(label == "failure" for _, label in v._grasp_nodes)
+        shot = _wait_for(page, lambda s: _count(s, "failure") < 5, timeout=30)
+        assert _count(shot, "failure") < 5 and _count(shot, "success") > 30
+        page.close()
+    finally:
+        v.server.stop()
+
+
+def test_html_export_opens_from_file(scene_path, browser, tmp_path):
+    page_path = export_html(content_from_path(scene_path), tmp_path / "scene.html", options=OPTIONS)
+    assert page_path.stat().st_size > 100_000
+    page = browser.new_page(viewport={"width": 800, "height": 600})
+    page.goto(page_path.as_uri())
+    shot = _wait_for(page, lambda s: _count(s, "success") > 30)
+    assert _count(shot, "success") > 30
+    page.close()
+
+
+def test_viewer_opens_the_real_acronym_grasp_file(mug_h5):
+    content = content_from_path(mug_h5)
+    labels = content.grasps[0].labels
+    assert (labels == "success").sum() == 1290 and (labels == "failure").sum() == 710
+    assert LABEL_COLORS["success"] != LABEL_COLORS["failure"]
