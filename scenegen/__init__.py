@@ -6,6 +6,7 @@ own packages and are not imported here.
 """
 
 from scenegen.assets import ObjectAsset, load_asset, load_mesh
+from scenegen.dataset import Dataset, DatasetScene
 from scenegen.demo import DEMO_OBJECTS, demo_asset, demo_table
 from scenegen.errors import MeshError, PlacementError, SceneFileError, ScenegenError, SupportError
 from scenegen.placement import PlacementFailure, PlacementOptions
@@ -14,6 +15,8 @@ from scenegen.scene_io import export_scene_mesh, load_scene, save_scene
 from scenegen.support import SupportSurface, find_support_surfaces
 
 __all__ = [
+    "Dataset",
+    "DatasetScene",
     "ObjectAsset",
     "load_asset",
     "load_mesh",

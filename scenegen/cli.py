@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 import time
 from pathlib import Path
@@ -106,6 +107,41 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--device", default="cpu", help="simulator device: cpu or cuda[:N]")
     _add_object_options(s)
 
+    d = sub.add_parser("make-dataset", help="generate many scenes with grasps and views (resumable, parallel)")
+    d.add_argument("--out", required=True, metavar="DIR")
+    d.add_argument("--scenes", type=_positive(int), required=True, metavar="N")
+    d.add_argument("--views", type=_non_negative_int, default=2, metavar="V")
+    d.add_argument("--objects", nargs="+", metavar="PATH", help="mesh/.h5 files or folders of them, or demo:NAME (default: the demo objects)")
+    d.add_argument("--supports", nargs="+", metavar="PATH", help="support meshes or folders (default: demo:table; demo:cgn_table for Contact-GraspNet)")
+    d.add_argument("--support-scale", type=_positive(), metavar="F")
+    d.add_argument("--objects-per-scene", type=int, nargs=2, default=(3, 6), metavar=("MIN", "MAX"))
+    d.add_argument("--grasps", type=_positive(int), default=2000, metavar="N", help="grasps sampled per object without grasps")
+    d.add_argument("--label", action="store_true", help="label sampled grasps with the Warp shake simulator")
+    d.add_argument("--placement", choices=("gaussian", "uniform"), default="gaussian")
+    d.add_argument("--gaussian-std", type=_positive(), default=0.1, metavar="METRES")
+    d.add_argument("--orientation", choices=("stable", "upright"), default="stable")
+    d.add_argument("--max-attempts", type=_positive(int), default=100)
+    s2 = d.add_mutually_exclusive_group()
+    s2.add_argument("--object-scale", type=_positive(), metavar="F")
+    s2.add_argument("--object-size", type=_positive(), metavar="METRES")
+    s2.add_argument("--random-size", action="store_true")
+    d.add_argument("--repair", action="store_true")
+    d.add_argument("--mesh-root", metavar="DIR")
+    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--workers", type=_positive(int), default=os.cpu_count() or 1)
+    d.add_argument("--backend", choices=("local", "dask"), default="local")
+    d.add_argument("--scheduler", metavar="ADDRESS", help="join this Dask scheduler (default: a local cluster on 127.0.0.1)")
+
+    ex = sub.add_parser("export", help="export a dataset for a grasp network's training loader")
+    ex.add_argument("dataset", metavar="DIR")
+    ex.add_argument("--format", choices=("contact-graspnet",), required=True)
+    ex.add_argument("--out", required=True, metavar="CGN_ROOT")
+
+    st = sub.add_parser("stats", help="dataset statistics as JSON and a figure")
+    st.add_argument("dataset", metavar="DIR")
+    st.add_argument("--plot", metavar="stats.png")
+    st.add_argument("--json", metavar="stats.json", help="default: <DIR>/stats.json")
+
     vw = sub.add_parser("view", help="open a scene .h5, a grasp .h5 or a mesh in the web viewer")
     vw.add_argument("path")
     vw.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; 0.0.0.0 exposes it to the network)")
@@ -169,6 +205,86 @@ def _make_scene(args) -> int:
     print(f"wrote {args.out}" + (f" and {args.export}" if args.export else "") + f" in {dt:.2f} s")
     if args.view:
         _serve(args.out, host="127.0.0.1", port=8080, max_grasps=200)
+    return 0
+
+
+def _sources(items: list[str] | None, default: tuple[str, ...], suffixes: tuple[str, ...]) -> tuple[str, ...]:
+    """Expand folders into their mesh/.h5 files (sorted); keep files and demo: names."""
+    if not items:
+        return default
+    out = []
+    for it in items:
+        p = Path(it)
+        if it.startswith("demo:"):
+            out.append(it)
+        elif p.is_dir():
+            found = sorted(str(f) for f in p.rglob("*") if f.suffix.lower() in suffixes)
+            if not found:
+                raise ValueError(f"{p}: no mesh or .h5 files in this folder")
+            out.extend(found)
+        elif p.is_file():
+            out.append(str(p))
+        else:
+            raise ValueError(f"{p}: no such file or folder")
+    return tuple(out)
+
+
+def _make_dataset(args) -> int:
+    from tqdm import tqdm
+
+    from scenegen.assets import MESH_SUFFIXES
+    from scenegen.dataset import DatasetSpec, generate_dataset
+    from scenegen.executors import make_executor
+    from scenegen.pipeline import DEMO_SOURCES
+
+    spec = DatasetSpec(
+        objects=_sources(args.objects, DEMO_SOURCES, MESH_SUFFIXES + (".h5",)),
+        supports=_sources(args.supports, ("demo:table",), MESH_SUFFIXES),
+        support_scale=args.support_scale,
+        objects_per_scene=tuple(args.objects_per_scene),
+        views=args.views,
+        grasps_per_object=args.grasps,
+        label=args.label,
+        seed=args.seed,
+        placement={"placement": args.placement, "gaussian_std": args.gaussian_std, "orientation": args.orientation, "max_attempts": args.max_attempts},
+        object_options={"scale": args.object_scale, "size": args.object_size, "random_size": args.random_size, "repair": args.repair, "mesh_root": args.mesh_root},
+    )
+    t0 = time.perf_counter()
+    executor = make_executor(args.backend, workers=args.workers, scheduler=args.scheduler)
+    try:
+        with tqdm(total=args.scenes, desc="scenes", unit="scene", disable=None) as bar:
+            def progress(done: int, total: int) -> None:
+                bar.n = done
+                bar.refresh()
+
+            manifest = generate_dataset(args.out, spec, args.scenes, executor=executor, progress=progress)
+    finally:
+        executor.close()
+    dt = time.perf_counter() - t0
+    print(f"dataset {args.out}: {len(manifest['done'])} scenes done, {len(manifest['failed'])} failed, in {dt:.1f} s ({args.backend}, {args.workers} workers)")
+    for name, err in sorted(manifest["failed"].items()):
+        print(f"  failed scene {name}: {err}")
+    return 0 if manifest["done"] else 1
+
+
+def _export(args) -> int:
+    from scenegen.cgn import export_contact_graspnet
+
+    files = export_contact_graspnet(args.dataset, args.out)
+    print(f"wrote {len(files)} scenes for Contact-GraspNet to {args.out}")
+    return 0
+
+
+def _stats(args) -> int:
+    from scenegen.stats import dataset_stats, plot_stats, write_stats_json
+
+    stats = dataset_stats(args.dataset)
+    json_path = write_stats_json(stats, args.json or Path(args.dataset) / "stats.json")
+    if args.plot:
+        plot_stats(stats, args.plot)
+    m = stats["object_success_rate"]
+    print(f"{stats['scenes']} scenes, {stats['objects_per_scene'].get('mean', 0):.1f} objects per scene, "
+          f"mean success rate {m.get('mean', float('nan')):.3f}; wrote {json_path}" + (f" and {args.plot}" if args.plot else ""))
     return 0
 
 
@@ -286,6 +402,9 @@ def main(argv: list[str] | None = None) -> int:
         "label-grasps": _label_grasps,
         "render": _render_scene,
         "view": _view,
+        "make-dataset": _make_dataset,
+        "export": _export,
+        "stats": _stats,
     }
     try:
         return handlers[args.command](args)

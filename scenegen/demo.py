@@ -78,6 +78,11 @@ def _table() -> trimesh.Trimesh:
     return _union(top, *legs)
 
 
+def _cgn_table() -> trimesh.Trimesh:
+    # Contact-GraspNet's training loader assumes this table: a 1.0 x 1.2 x 0.6 m box centred at the origin
+    return trimesh.creation.box(extents=[1.0, 1.2, 0.6])
+
+
 _BUILDERS = {
     "mug": _mug,
     "bowl": _bowl,
@@ -85,6 +90,7 @@ _BUILDERS = {
     "box": _box,
     "cylinder": lambda: _cylinder(0.03, 0.0, 0.12),
     "table": _table,
+    "cgn_table": _cgn_table,
 }
 
 

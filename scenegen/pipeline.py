@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import logging
 import os
+import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,6 +53,8 @@ class SceneRequest:
         min_free_height: None: surfaces open from above; else every surface with that free height (m).
         grasps_per_object: grasps sampled for objects that bring none.
         seed: the seed everything is drawn from.
+        sample_grasps: sample grasps for objects without any (and cull all grasps in the scene).
+        label: label sampled grasps with the Warp shake simulator (source ``warp``).
     """
 
     support: str = "demo:table"
@@ -64,6 +67,7 @@ class SceneRequest:
     grasps_per_object: int = 2000
     seed: int = 0
     sample_grasps: bool = True
+    label: bool = False
 
 
 def sample_object_grasps(
@@ -146,16 +150,37 @@ def _load_objects(request: SceneRequest, rng: np.random.Generator) -> list[Objec
     return assets
 
 
-def build_scene(request: SceneRequest, *, progress: Callable[[str], None] | None = None) -> Scene:
+def object_grasp_seed(seed: int, asset: ObjectAsset) -> np.random.SeedSequence:
+    """The seed of an object's sampled grasps: a function of the run seed, its source and its scale only,
+    so the same object gets the same grasps in every scene and every worker (and they can be cached)."""
+    key = zlib.crc32(f"{asset.source}|{asset.scale:.12g}".encode())
+    return np.random.SeedSequence([int(seed) & 0xFFFFFFFF, key])
+
+
+def build_scene(
+    request: SceneRequest,
+    *,
+    progress: Callable[[str], None] | None = None,
+    grasp_cache: dict | None = None,
+    grasp_seed: int | None = None,
+) -> Scene:
     """Build one scene from a request: load, place, sample missing grasps, cull grasps in the scene.
 
-    Random streams are spawned from ``request.seed`` for objects, placement and grasps, so the scene
-    is a function of the request alone.
+    Random streams are spawned from ``request.seed`` for objects and placement; sampled grasps draw
+    from :func:`object_grasp_seed` (``grasp_seed`` defaults to ``request.seed``), so the scene is a
+    function of the request alone.
+
+    Args:
+        grasp_cache: optional dict (source, scale) -> GraspSet reused across scenes of one process.
     """
     ss = np.random.SeedSequence(request.seed)
-    rng_objects, rng_place, rng_grasps = (np.random.default_rng(s) for s in ss.spawn(3))
-    if request.support == "demo:table" and request.support_scale is None:
-        support = demo_table()
+    rng_objects, rng_place = (np.random.default_rng(s) for s in ss.spawn(2))
+    grasp_seed = request.seed if grasp_seed is None else grasp_seed
+    cache = {} if grasp_cache is None else grasp_cache
+    if request.support.startswith("demo:") and request.support_scale is None:
+        from scenegen.demo import demo_asset
+
+        support = demo_asset(request.support[5:])
     else:
         support = load_asset(request.support, scale=request.support_scale, repair=request.object_options.repair)
     objects = _load_objects(request, rng_objects)
@@ -165,17 +190,26 @@ def build_scene(request: SceneRequest, *, progress: Callable[[str], None] | None
         support, objects, rng=rng_place, options=request.placement, min_free_height=request.min_free_height, seed=request.seed
     )
     if request.sample_grasps:
-        done: dict[int, GraspSet] = {}
+        def key(a: ObjectAsset) -> tuple:
+            return (a.source, round(a.scale, 12), request.grasps_per_object, grasp_seed)
+
         for o in scene.placed:
             a = o.asset
-            if a.grasps is None and id(a) not in done:
+            if a.grasps is None and key(a) not in cache:
                 if progress:
                     progress(f"sampling grasps for {o.name}")
+                rng = np.random.default_rng(object_grasp_seed(grasp_seed, a))
                 try:
-                    done[id(a)] = sample_object_grasps(a, num=request.grasps_per_object, rng=rng_grasps)
+                    grasps = sample_object_grasps(a, num=request.grasps_per_object, rng=rng)
+                    if request.label:
+                        from sim import SOURCE, shake
+
+                        grasps.qualities[SOURCE] = shake(a, grasps, workers=1)
+                    cache[key(a)] = grasps
                 except GraspSamplingError as e:  # reported; the scene goes on without this object's grasps
                     log.warning("%s: no grasps: %s", o.name, e)
-        add_scene_grasps(scene, grasps_for=lambda a: a.grasps if a.grasps is not None else done.get(id(a)))
+                    cache[key(a)] = None
+        add_scene_grasps(scene, grasps_for=lambda a: a.grasps if a.grasps is not None else cache.get(key(a)))
     return scene
 
 

@@ -1,0 +1,46 @@
+"""Dataset generation: scenes per minute with 1 and 2 local workers (same scenes), and peak memory per
+worker, on the demo assets (3-6 objects, 2000 grasps per object, 2 views per scene).
+
+    python benchmarks/bench_dataset.py [--scenes N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+
+from scenegen.dataset import DatasetSpec, generate_dataset
+from scenegen.executors import LocalExecutor
+from scenegen.pipeline import DEMO_SOURCES
+
+
+def run(workers: int, scenes: int, spec: DatasetSpec) -> tuple[float, dict]:
+    with tempfile.TemporaryDirectory() as d:
+        ex = LocalExecutor(workers)
+        try:
+            t0 = time.perf_counter()
+            manifest = generate_dataset(d, spec, scenes, executor=ex)
+            return time.perf_counter() - t0, manifest
+        finally:
+            ex.close()
+
+
+def main() -> None:
+    p = argparse.ArgumentParser()
+    p.add_argument("--scenes", type=int, default=16)
+    args = p.parse_args()
+    spec = DatasetSpec(objects=DEMO_SOURCES, objects_per_scene=(3, 6), views=2, grasps_per_object=2000, seed=0)
+    print(f"dataset generation: {args.scenes} scenes, demo assets, 2000 grasps per object, 2 views per scene")
+    base = None
+    for w in (1, 2):
+        dt, manifest = run(w, args.scenes, spec)
+        rate = args.scenes / dt * 60
+        base = base or rate
+        rss = max(e["max_rss_mb"] for e in manifest["done"].values())
+        print(f"{w} worker(s): {dt:6.1f} s, {rate:5.1f} scenes/min, speed-up {rate / base:.2f}x, peak memory per worker {rss:.0f} MB")
+    print("(each worker samples an object's grasps once and reuses them; the first scenes of a run pay for that)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,308 @@
+"""Datasets of many scenes: generation (resumable, parallel), the manifest, and the consumer API.
+
+Layout of a dataset folder ``DIR`` (see ``docs/formats.md``)::
+
+    DIR/manifest.json             spec, finished scenes (with their file checksums), failed scenes (error)
+    DIR/scenes/NNNNNN/scene.h5    the scene file (scenegen/scene_io.py)
+    DIR/scenes/NNNNNN/view_MMM*   its rendered views (scenegen/views.py)
+    DIR/.tmp/                     scenes being written; each is renamed into scenes/ when complete
+
+Scene k is a function of (seed, k) and the spec only: whatever the worker count or backend.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import logging
+import os
+import resource
+import shutil
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from labels import atomic_output
+
+__all__ = ["DatasetSpec", "generate_dataset", "Dataset", "DatasetScene", "scene_seed", "MANIFEST"]
+
+log = logging.getLogger(__name__)
+
+MANIFEST = "manifest.json"
+FORMAT_VERSION = 1
+_worker_cache: dict = {}  # per process: sampled grasps by (source, scale, num, seed)
+
+
+@dataclass(frozen=True)
+class DatasetSpec:
+    """What a dataset is made of (stored in the manifest; a rerun must ask for the same).
+
+    Attributes:
+        objects: object sources (mesh files, ACRONYM .h5, ``demo:<name>``).
+        supports: support sources (one is drawn per scene).
+        support_scale: scale factor of the supports (None: their own units).
+        objects_per_scene: ``(min, max)`` objects per scene, inclusive.
+        views: rendered views per scene.
+        grasps_per_object: sampled grasps for objects without grasps.
+        label: label sampled grasps with the Warp shake simulator (objects from ACRONYM files keep theirs).
+        seed: the run seed.
+        placement: placement options as a dict (``PlacementOptions`` fields).
+        object_options: object loading options as a dict (``ObjectOptions`` fields).
+    """
+
+    objects: tuple[str, ...]
+    supports: tuple[str, ...] = ("demo:table",)
+    support_scale: float | None = None
+    objects_per_scene: tuple[int, int] = (3, 6)
+    views: int = 2
+    grasps_per_object: int = 2000
+    label: bool = False
+    seed: int = 0
+    placement: dict = field(default_factory=dict)
+    object_options: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        lo, hi = self.objects_per_scene
+        if not (0 <= lo <= hi):
+            raise ValueError(f"objects per scene must be a range min <= max with min >= 0, got {self.objects_per_scene}")
+        if not self.objects or not self.supports:
+            raise ValueError("a dataset needs at least one object source and one support")
+        if self.views < 0:
+            raise ValueError(f"views must be >= 0, got {self.views}")
+
+    def to_json(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["objects"], d["supports"], d["objects_per_scene"] = list(self.objects), list(self.supports), list(self.objects_per_scene)
+        return d
+
+    @staticmethod
+    def from_json(d: dict) -> DatasetSpec:
+        d = dict(d)
+        d["objects"], d["supports"], d["objects_per_scene"] = tuple(d["objects"]), tuple(d["supports"]), tuple(d["objects_per_scene"])
+        return DatasetSpec(**d)
+
+
+def scene_seed(seed: int, k: int) -> int:
+    """The integer seed of scene ``k`` of a run with ``seed`` (independent of workers and order)."""
+    return int(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, int(k)]).generate_state(1, dtype=np.uint32)[0])
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _scene_task(job: tuple[str, dict, int]) -> dict:
+    """Build, render and write scene k into the dataset folder (runs in a worker)."""
+    from scenegen.pipeline import ObjectOptions, SceneRequest, build_scene
+    from scenegen.placement import PlacementOptions
+    from scenegen.scene_io import save_scene
+
+    out, spec_json, k = job
+    spec = DatasetSpec.from_json(spec_json)
+    out = Path(out)
+    s = scene_seed(spec.seed, k)
+    rng = np.random.default_rng(np.random.SeedSequence(s).spawn(2)[1])
+    support = spec.supports[int(rng.integers(len(spec.supports)))]
+    lo, hi = spec.objects_per_scene
+    n = int(rng.integers(lo, hi + 1))
+    request = SceneRequest(
+        support=support,
+        support_scale=spec.support_scale,
+        objects=spec.objects,
+        num_objects=n,
+        object_options=ObjectOptions(**spec.object_options),
+        placement=PlacementOptions(**spec.placement),
+        grasps_per_object=spec.grasps_per_object,
+        seed=s,
+        label=spec.label,
+    )
+    t0 = time.perf_counter()
+    scene = build_scene(request, grasp_cache=_worker_cache, grasp_seed=spec.seed)
+    name = f"{k:06d}"
+    tmp = out / ".tmp" / f"{name}.{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    save_scene(tmp / "scene.h5", scene)
+    if spec.views:
+        from scenegen.views import render_views
+
+        render_views(scene, tmp, spec.views, rng=np.random.default_rng(np.random.SeedSequence(s).spawn(4)[3]))
+    final = out / "scenes" / name
+    if final.exists():
+        shutil.rmtree(final)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    os.replace(tmp, final)  # the scene appears complete or not at all
+    return {
+        "scene": name,
+        "sha256": _sha256(final / "scene.h5"),
+        "objects": len(scene.placed),
+        "not_placed": len(scene.failures),
+        "seconds": round(time.perf_counter() - t0, 3),
+        "max_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+    }
+
+
+def _read_manifest(out: Path) -> dict | None:
+    path = out / MANIFEST
+    if not path.exists():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise ValueError(f"{path}: unreadable manifest ({e})") from None
+
+
+def _write_manifest(out: Path, manifest: dict) -> None:
+    with atomic_output(out / MANIFEST) as tmp:
+        tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True))
+
+
+def _verified(out: Path, name: str, entry: dict) -> bool:
+    f = out / "scenes" / name / "scene.h5"
+    return f.is_file() and _sha256(f) == entry.get("sha256")
+
+
+def generate_dataset(
+    out: str | os.PathLike[str],
+    spec: DatasetSpec,
+    scenes: int,
+    *,
+    executor,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict:
+    """Generate scenes ``0 .. scenes-1`` into ``out``, resuming what a previous run finished.
+
+    Finished scenes whose files match the manifest checksum are skipped; a missing or corrupt one is
+    made again; a failing scene is recorded with its error and the run goes on. The manifest is
+    rewritten atomically after every scene, so an interrupted run leaves a valid dataset.
+
+    Returns:
+        The manifest (``{"spec", "done": {name: info}, "failed": {name: error}}``).
+
+    Raises:
+        ValueError: ``out`` holds a dataset made with a different spec.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    manifest = _read_manifest(out) or {"format_version": FORMAT_VERSION, "spec": spec.to_json(), "done": {}, "failed": {}}
+    if manifest.get("spec") != spec.to_json():
+        raise ValueError(f"{out}: holds a dataset made with other options; use another --out or the same options")
+    todo = []
+    for k in range(scenes):
+        name = f"{k:06d}"
+        entry = manifest["done"].get(name)
+        if entry is not None and _verified(out, name, entry):
+            continue
+        if entry is not None:
+            log.warning("%s: scene %s is missing or corrupt; making it again", out, name)
+            manifest["done"].pop(name)
+        todo.append(k)
+    manifest["failed"] = {k: v for k, v in manifest["failed"].items() if int(k) not in todo}
+    shutil.rmtree(out / ".tmp", ignore_errors=True)
+    _write_manifest(out, manifest)
+    done_before = scenes - len(todo)
+    if progress:
+        progress(done_before, scenes)
+    spec_json = spec.to_json()
+    count = done_before
+    for k, result, error in executor.map_unordered(_scene_task, [(str(out), spec_json, k) for k in todo]):
+        name = f"{k[2]:06d}" if isinstance(k, tuple) else f"{k:06d}"
+        if error is None:
+            manifest["done"][name] = result
+        else:
+            log.warning("scene %s failed: %s", name, error)
+            manifest["failed"][name] = error
+        manifest["done"] = dict(sorted(manifest["done"].items()))
+        _write_manifest(out, manifest)
+        count += 1
+        if progress:
+            progress(count, scenes)
+    shutil.rmtree(out / ".tmp", ignore_errors=True)
+    return manifest
+
+
+class DatasetScene:
+    """One scene of a dataset, loaded lazily.
+
+    Attributes:
+        path: its folder.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._scene = None
+
+    @property
+    def scene(self):
+        """The :class:`scenegen.Scene` (objects, poses, meshes, per-object world-frame grasps with labels)."""
+        if self._scene is None:
+            from scenegen.scene_io import load_scene
+
+            self._scene = load_scene(self.path / "scene.h5")
+        return self._scene
+
+    @property
+    def view_paths(self) -> list[Path]:
+        return sorted(self.path.glob("view_*.npz"))
+
+    def __len__(self) -> int:
+        """Number of views."""
+        return len(self.view_paths)
+
+    def view(self, i: int) -> dict[str, np.ndarray]:
+        """View i: ``depth (H,W)``, ``mask (H,W)``, ``K (3,3)``, ``T_world_camera (4,4)``,
+        ``points_world (N,3)``, ``point_ids (N,)`` (see docs/formats.md)."""
+        from scenegen.views import read_view
+
+        return read_view(self.view_paths[i])
+
+    def grasps(self) -> dict[str, dict[str, np.ndarray]]:
+        """Per placed object: ``transforms (N,4,4)`` world frame, ``success (N,)``, ``collision_free (N,)``."""
+        out = {}
+        for o in self.scene.placed:
+            if o.grasps is not None:
+                out[o.name] = {"transforms": o.grasps.transforms, "success": o.grasps.success, "collision_free": o.grasps.collision_free}
+        return out
+
+
+class Dataset:
+    """A generated dataset: ``len``, indexing and iteration over its finished scenes (lazy).
+
+    Example::
+
+        ds = scenegen.Dataset("out/dataset")
+        s = ds[0]
+        view = s.view(0)
+        cloud = view["points_world"]                      # (N, 3) float32, world frame
+        ids = scenegen.views.instance_ids(s.scene)
+        for name, g in s.grasps().items():
+            visible = ids[name] in set(view["point_ids"])  # the object is seen in this view
+            good = g["transforms"][g["success"]]           # (K, 4, 4) grasps that hold and are free
+    """
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = Path(path)
+        manifest = _read_manifest(self.path)
+        if manifest is None:
+            raise ValueError(f"{self.path}: not a dataset (no {MANIFEST})")
+        self.manifest = manifest
+        self.names = sorted(manifest["done"])
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def __getitem__(self, i: int) -> DatasetScene:
+        return DatasetScene(self.path / "scenes" / self.names[i])
+
+    def __iter__(self) -> Iterator[DatasetScene]:
+        for i in range(len(self)):
+            yield self[i]

@@ -1,0 +1,94 @@
+"""Task executors for dataset generation: one task per scene behind a small interface.
+
+``LocalExecutor`` runs tasks in local processes (``concurrent.futures``); ``DaskExecutor`` on a Dask
+distributed cluster (an existing scheduler, or a local cluster bound to 127.0.0.1). Both yield
+``(item, result, error)`` as tasks finish; another engine needs only ``map_unordered``.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
+from typing import Any, Protocol
+
+__all__ = ["Executor", "LocalExecutor", "DaskExecutor", "make_executor"]
+
+log = logging.getLogger(__name__)
+
+
+class Executor(Protocol):
+    """Runs ``fn(item)`` for every item; yields ``(item, result, None)`` or ``(item, None, error_text)``."""
+
+    def map_unordered(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> Iterator[tuple[Any, Any, str | None]]: ...
+
+    def close(self) -> None: ...
+
+
+class LocalExecutor:
+    """Local worker processes (spawned, so each starts clean)."""
+
+    def __init__(self, workers: int = 1) -> None:
+        if workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers}")
+        self.workers = workers
+        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"))
+
+    def map_unordered(self, fn, items):
+        futures = {self._pool.submit(fn, item): item for item in items}
+        for f in as_completed(futures):
+            item = futures[f]
+            try:
+                yield item, f.result(), None
+            except Exception as e:  # a failed task is reported; the others go on
+                yield item, None, f"{e.__class__.__name__}: {e}"
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+class DaskExecutor:
+    """Dask distributed: join ``scheduler`` (an address) or start a local cluster on 127.0.0.1."""
+
+    def __init__(self, workers: int = 1, scheduler: str | None = None) -> None:
+        try:
+            from dask.distributed import Client, LocalCluster
+        except ImportError as e:  # pragma: no cover - a declared dependency
+            raise ImportError("the dask backend needs dask[distributed]: pip install 'dask[distributed]'") from e
+        logging.getLogger("distributed").setLevel(logging.ERROR)
+        self._cluster = None
+        if scheduler:
+            self.client = Client(scheduler)
+        else:
+            self._cluster = LocalCluster(
+                n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                dashboard_address=None, silence_logs=logging.ERROR,
+            )
+            self.client = Client(self._cluster)
+
+    def map_unordered(self, fn, items):
+        from dask.distributed import as_completed as dask_completed
+
+        items = list(items)
+        futures = {self.client.submit(fn, item, pure=False, key=f"scene-{item}"): item for item in items}
+        for f in dask_completed(list(futures)):
+            item = futures[f]
+            try:
+                yield item, f.result(), None
+            except Exception as e:
+                yield item, None, f"{e.__class__.__name__}: {e}"
+
+    def close(self) -> None:
+        self.client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+
+
+def make_executor(backend: str, *, workers: int = 1, scheduler: str | None = None) -> Executor:
+    """``"local"`` (processes) or ``"dask"``."""
+    if backend == "local":
+        return LocalExecutor(workers)
+    if backend == "dask":
+        return DaskExecutor(workers, scheduler)
+    raise ValueError(f"backend must be 'local' or 'dask', got {backend!r}")

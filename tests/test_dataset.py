@@ -1,0 +1,175 @@
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import trimesh
+
+from scenegen import Dataset
+from scenegen.dataset import DatasetSpec, _sha256, generate_dataset
+from scenegen.executors import DaskExecutor, LocalExecutor
+
+SPEC = DatasetSpec(objects=("demo:mug", "demo:box", "demo:cylinder"), objects_per_scene=(2, 3), views=1, grasps_per_object=100, seed=5)
+
+
+def _files(root):
+    return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted((root / "scenes").rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ref")
+    ex = LocalExecutor(1)
+    try:
+        generate_dataset(out, SPEC, 3, executor=ex)
+    finally:
+        ex.close()
+    return out
+
+
+def test_same_bytes_for_any_workers_and_backend(reference, tmp_path):
+    ex = LocalExecutor(2)
+    try:
+        generate_dataset(tmp_path / "two", SPEC, 3, executor=ex)
+    finally:
+        ex.close()
+    assert _files(tmp_path / "two") == _files(reference)
+    dask = DaskExecutor(2)
+    try:
+        assert "127.0.0.1" in dask.client.scheduler.address
+        generate_dataset(tmp_path / "dask", SPEC, 3, executor=dask)
+    finally:
+        dask.close()
+    assert _files(tmp_path / "dask") == _files(reference)
+
+
+def test_manifest_matches_files_and_consumer_api(reference):
+    manifest = json.loads((reference / "manifest.json").read_text())
+    assert sorted(manifest["done"]) == sorted(p.name for p in (reference / "scenes").iterdir())
+    for name, entry in manifest["done"].items():
+        assert _sha256(reference / "scenes" / name / "scene.h5") == entry["sha256"]
+    ds = Dataset(reference)
+    assert len(ds) == 3 and [s.path.name for s in ds] == ["000000", "000001", "000002"]
+    s = ds[1]
+    assert 2 <= len(s.scene.placed) <= 3
+    v = s.view(0)
+    assert v["depth"].shape == v["mask"].shape and v["points_world"].shape == (len(v["point_ids"]), 3)
+    g = next(iter(s.grasps().values()))
+    assert g["transforms"].shape[1:] == (4, 4) and g["success"].dtype == bool
+
+
+def test_corrupt_scene_is_made_again(reference, tmp_path):
+    import shutil
+
+    out = tmp_path / "c"
+    shutil.copytree(reference, out)
+    victim = out / "scenes" / "000001" / "scene.h5"
+    victim.write_bytes(victim.read_bytes()[:1000])
+    ex = LocalExecutor(1)
+    try:
+        generate_dataset(out, SPEC, 3, executor=ex)
+    finally:
+        ex.close()
+    assert _files(out) == _files(reference)
+
+
+def test_failing_scene_is_recorded_and_the_run_goes_on(tmp_path):
+    bad = tmp_path / "open.stl"
+    box = trimesh.creation.box(extents=[0.05, 0.05, 0.05])
+    trimesh.Trimesh(box.vertices, box.faces[:-2]).export(bad)
+    spec = DatasetSpec(objects=("demo:box", str(bad)), objects_per_scene=(1, 1), views=0, grasps_per_object=50, seed=1)
+    ex = LocalExecutor(2)
+    try:
+        manifest = generate_dataset(tmp_path / "d", spec, 6, executor=ex)
+    finally:
+        ex.close()
+    assert manifest["failed"] and manifest["done"]
+    assert len(manifest["failed"]) + len(manifest["done"]) == 6
+    assert all("open.stl" in e and "watertight" in e for e in manifest["failed"].values())
+    with pytest.raises(ValueError, match="other options"):
+        generate_dataset(tmp_path / "d", SPEC, 1, executor=None)
+
+
+def test_resume_after_a_killed_run(reference, tmp_path):
+    out = tmp_path / "k"
+    args = [sys.executable, "-m", "scenegen.cli", "make-dataset", "--out", str(out), "--scenes", "3", "--views", "1",
+            "--grasps", "100", "--objects", "demo:mug", "demo:box", "demo:cylinder", "--objects-per-scene", "2", "3",
+            "--seed", "5", "--workers", "1"]
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    t0 = time.time()
+    while time.time() - t0 < 120:
+        m = out / "manifest.json"
+        if m.exists() and json.loads(m.read_text())["done"]:
+            break
+        time.sleep(0.1)
+    os.killpg(proc.pid, signal.SIGKILL)  # the driver and its worker, mid-run
+    proc.wait()
+    manifest = json.loads((out / "manifest.json").read_text())  # still valid
+    assert 1 <= len(manifest["done"]) <= 3
+    r = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert _files(out) == _files(reference)
+    assert not (out / ".tmp").exists()
+
+
+def test_contact_graspnet_export(tmp_path, mug_h5):
+    from labels import panda
+    from scenegen.cgn import export_contact_graspnet
+
+    spec = DatasetSpec(objects=(str(mug_h5),), supports=("demo:cgn_table",), objects_per_scene=(3, 3), views=0, seed=2)
+    ex = LocalExecutor(1)
+    try:
+        generate_dataset(tmp_path / "d", spec, 2, executor=ex)
+    finally:
+        ex.close()
+    files = export_contact_graspnet(tmp_path / "d", tmp_path / "cgn")
+    assert sorted(p.name for p in (tmp_path / "cgn" / "scene_contacts").iterdir()) == ["000000.npz", "000001.npz"]
+    ds = Dataset(tmp_path / "d")
+    for f, item in zip(files, ds):
+        z = np.load(f)  # no pickle needed: no object arrays
+        assert set(z.files) == {"obj_paths", "obj_scales", "obj_transforms", "grasp_transforms", "scene_contact_points", "obj_grasp_idcs"}
+        k = len(item.scene.placed)
+        assert z["obj_paths"].dtype.kind == "U" and z["obj_paths"].shape == (k,)
+        assert z["obj_scales"].shape == (k,) and z["obj_transforms"].shape == (k, 4, 4)
+        n = len(z["grasp_transforms"])
+        assert n > 0 and z["grasp_transforms"].shape == (n, 4, 4) and z["scene_contact_points"].shape == (n, 2, 3)
+        assert z["obj_grasp_idcs"].shape == (k,) and z["obj_grasp_idcs"][-1] == n
+        # the loader's convention: load, scale, centre on the vertex mean, pose -> our world-frame object
+        for rel, s, T, o in zip(z["obj_paths"], z["obj_scales"], z["obj_transforms"], item.scene.placed):
+            m = trimesh.load(tmp_path / "cgn" / rel, force="mesh")
+            m.apply_scale(s)
+            m.apply_translation(-m.vertices.mean(axis=0))
+            m.apply_transform(T)
+            np.testing.assert_allclose(m.bounds, o.mesh_world.bounds, atol=1e-6)
+        # contacts lie on the object surfaces, between the fingers
+        start = 0
+        g = panda()
+        for end, o in zip(z["obj_grasp_idcs"], item.scene.placed):
+            c = z["scene_contact_points"][start:end].reshape(-1, 3)
+            if len(c):
+                d = np.abs(trimesh.proximity.signed_distance(o.mesh_world, c))
+                assert np.median(d) < 1e-4 and d.max() < 1e-3
+                T = np.repeat(z["grasp_transforms"][start:end], 2, axis=0)
+                local = np.einsum("nji,nj->ni", T[:, :3, :3], c - T[:, :3, 3])
+                assert (np.abs(local[:, 0]) <= g.max_aperture / 2 + 1e-6).all()
+                assert (np.abs(local[:, 2] - g.tcp_depth) < 1e-6).all() and (np.abs(local[:, 1]) < 1e-6).all()
+            start = end
+
+
+def test_stats_command(reference, tmp_path):
+    r = subprocess.run([sys.executable, "-m", "scenegen.cli", "stats", str(reference), "--plot", str(tmp_path / "s.png"), "--json", str(tmp_path / "s.json")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    stats = json.loads((tmp_path / "s.json").read_text())
+    ds = Dataset(reference)
+    assert stats["scenes"] == 3
+    assert stats["objects_per_scene"]["values"] == [float(len(s.scene.placed)) for s in ds]
+    assert stats["object_mass_kg"]["count"] == sum(len(s.scene.placed) for s in ds)
+    assert 0 <= stats["grasps_kept_after_culling"]["mean"] <= 1
+    from PIL import Image
+
+    assert Image.open(tmp_path / "s.png").size[0] > 500
