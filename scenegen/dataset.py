@@ -2,7 +2,8 @@
 
 Layout of a dataset folder ``DIR`` (see ``docs/formats.md``)::
 
-    DIR/manifest.json             spec, finished scenes (with their file checksums), failed scenes (error)
+    DIR/manifest.json             spec, objects, finished scenes (with their file checksums), failed scenes (error)
+    DIR/objects/<key>.h5          each object's sampled grasps (ACRONYM layout), made once before the scenes
     DIR/scenes/NNNNNN/scene.h5    the scene file (scenegen/scene_io.py)
     DIR/scenes/NNNNNN/view_MMM*   its rendered views (scenegen/views.py)
     DIR/.tmp/                     scenes being written; each is renamed into scenes/ when complete
@@ -99,15 +100,57 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
+def _object_key(source: str) -> str:
+    import zlib
+
+    stem = Path(source.split(":")[-1]).stem if not source.startswith("demo:") else source[5:]
+    return f"{zlib.crc32(source.encode()):08x}_{stem}"
+
+
+def _object_task(job: tuple[str, dict, str]) -> dict:
+    """Sample (and optionally label) one object's grasps and write them to ``DIR/objects/`` (a worker)."""
+    from labels import write_grasp_file
+    from scenegen.assets import load_asset
+    from scenegen.pipeline import grasp_file_for, object_grasp_seed, sample_object_grasps
+
+    out, spec_json, source = job
+    spec = DatasetSpec.from_json(spec_json)
+    o = spec.object_options
+    asset = load_asset(source, mesh_root=o.get("mesh_root"), scale=o.get("scale"), size=o.get("size"), repair=o.get("repair", False))
+    path = Path(out) / "objects" / f"{_object_key(source)}.h5"
+    if asset.grasps is not None:  # an ACRONYM file brings its own
+        return {"source": source, "file": None, "scale": asset.scale}
+    grasps = sample_object_grasps(asset, num=spec.grasps_per_object, rng=np.random.default_rng(object_grasp_seed(spec.seed, asset)))
+    if spec.label:
+        from sim import SOURCE, shake
+
+        grasps.qualities[SOURCE] = shake(asset, grasps, workers=1)
+    write_grasp_file(path, grasp_file_for(asset, grasps, mesh_file=source))
+    return {"source": source, "file": path.relative_to(out).as_posix(), "scale": asset.scale, "sha256": _sha256(path)}
+
+
+def _load_object_grasps(out: Path, spec: DatasetSpec, objects: dict) -> None:
+    """Fill this worker's grasp cache from the object files (keys as :func:`scenegen.pipeline.build_scene` uses)."""
+    from labels import read_grasp_file
+
+    for source, entry in objects.items():
+        if not entry.get("file"):
+            continue
+        key = (source, round(entry["scale"], 12), spec.grasps_per_object, spec.seed)
+        if key not in _worker_cache:
+            _worker_cache[key] = read_grasp_file(out / entry["file"]).grasps
+
+
 def _scene_task(job: tuple[str, dict, int]) -> dict:
     """Build, render and write scene k into the dataset folder (runs in a worker)."""
     from scenegen.pipeline import ObjectOptions, SceneRequest, build_scene
     from scenegen.placement import PlacementOptions
     from scenegen.scene_io import save_scene
 
-    out, spec_json, k = job
+    out, spec_json, k, objects = job
     spec = DatasetSpec.from_json(spec_json)
     out = Path(out)
+    _load_object_grasps(out, spec, objects)
     s = scene_seed(spec.seed, k)
     rng = np.random.default_rng(np.random.SeedSequence(s).spawn(2)[1])
     support = spec.supports[int(rng.integers(len(spec.supports)))]
@@ -208,14 +251,31 @@ def generate_dataset(
         todo.append(k)
     manifest["failed"] = {k: v for k, v in manifest["failed"].items() if int(k) not in todo}
     shutil.rmtree(out / ".tmp", ignore_errors=True)
+    manifest.setdefault("objects", {})
+    if not spec.object_options.get("random_size") and todo:
+        # objects first: each object's grasps are sampled once, in parallel, not once per worker
+        objects = manifest["objects"]
+        need = [
+            src for src in dict.fromkeys(spec.objects)
+            if src not in objects
+            or (objects[src].get("file") and not (
+                (out / objects[src]["file"]).is_file() and _sha256(out / objects[src]["file"]) == objects[src]["sha256"]))
+        ]
+        for job, result, error in executor.map_unordered(_object_task, [(str(out), spec.to_json(), src) for src in need]):
+            if error is None:
+                objects[job[2]] = result
+            else:  # scenes that draw it will fail with the same error and be recorded
+                log.warning("object %s: %s", job[2], error)
+        manifest["objects"] = dict(sorted(objects.items()))
     _write_manifest(out, manifest)
     done_before = scenes - len(todo)
     if progress:
         progress(done_before, scenes)
     spec_json = spec.to_json()
     count = done_before
-    for k, result, error in executor.map_unordered(_scene_task, [(str(out), spec_json, k) for k in todo]):
-        name = f"{k[2]:06d}" if isinstance(k, tuple) else f"{k:06d}"
+    jobs = [(str(out), spec_json, k, manifest["objects"]) for k in todo]
+    for job, result, error in executor.map_unordered(_scene_task, jobs):
+        name = f"{job[2]:06d}"
         if error is None:
             manifest["done"][name] = result
         else:

@@ -26,14 +26,28 @@ class Executor(Protocol):
     def close(self) -> None: ...
 
 
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "LP_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+
+
+def _one_thread_per_worker() -> None:
+    """Worker initializer: each worker keeps to one thread (BLAS, OpenMP, Mesa's llvmpipe), one core each,
+    so that workers do not oversubscribe the cores."""
+    import os
+
+    for var in _THREAD_VARS:
+        os.environ.setdefault(var, "1")
+
+
 class LocalExecutor:
-    """Local worker processes (spawned, so each starts clean)."""
+    """Local worker processes (spawned, so each starts clean; one thread each)."""
 
     def __init__(self, workers: int = 1) -> None:
         if workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
         self.workers = workers
-        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"))
+        self._pool = ProcessPoolExecutor(
+            max_workers=workers, mp_context=get_context("spawn"), initializer=_one_thread_per_worker
+        )
 
     def map_unordered(self, fn, items):
         futures = {self._pool.submit(fn, item): item for item in items}
@@ -71,7 +85,7 @@ class DaskExecutor:
         from dask.distributed import as_completed as dask_completed
 
         items = list(items)
-        futures = {self.client.submit(fn, item, pure=False, key=f"scene-{item}"): item for item in items}
+        futures = {self.client.submit(fn, item, pure=False): item for item in items}
         for f in dask_completed(list(futures)):
             item = futures[f]
             try:
