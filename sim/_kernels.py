@@ -96,6 +96,7 @@ def step(
     freq: float,
     rot_amp: float,
     touch: float,
+    margin: float,
     # state
     x: wp.array(dtype=wp.vec3),
     q: wp.array(dtype=wp.quat),
@@ -147,10 +148,10 @@ def step(
     collided = int(0)
     th = finger_size[0]
     hw_y = 0.5 * finger_size[1]
-    r_lo = wp.vec3(s[0], -hw_y, finger_z[0])
+    r_lo = wp.vec3(s[0] - margin, -hw_y, finger_z[0])
     r_hi = wp.vec3(s[0] + th, hw_y, finger_z[1])
     l_lo = wp.vec3(-s[1] - th, -hw_y, finger_z[0])
-    l_hi = wp.vec3(-s[1], hw_y, finger_z[1])
+    l_hi = wp.vec3(-s[1] + margin, hw_y, finger_z[1])
     for j in range(env_counts[e]):
         r = wp.quat_rotate(qe, points[env_points[e, j]])
         p = xe + r

@@ -37,6 +37,8 @@ class ShakeConfig:
             ``mu * f_n``, then slides on the friction cone.
         finger_tip_inset: the fingers' contact pads end this far short of the fingertips (m): the real
             Panda fingertip is rounded and tapered, so the last millimetres of the box model hold nothing.
+        finger_margin: collision thickness added to the fingers' inner faces (m), like a particle
+            simulator's collision distance: an object that nearly fills the aperture starts in contact.
         touch_distance: a finger touches the object if an object point is within this distance of it (m).
         cloud_points: surface points sampled on the object (area-weighted).
         points: at most this many of them per grasp: those near the fingers and palm at the start.
@@ -51,13 +53,14 @@ class ShakeConfig:
     close_speed: float = 0.2
     grip_acceleration: float = 30.0
     shake_amplitude: float = 0.03
-    shake_frequency: float = 2.0
-    rotation_amplitude: float = 0.8
+    shake_frequency: float = 3.0
+    rotation_amplitude: float = 0.5
     contact_frequency: float = 400.0
     contact_area: float = 1e-3
     contact_damping: float = 0.5
     friction_stiffness_ratio: float = 0.5
     finger_tip_inset: float = 0.0
+    finger_margin: float = 0.0
     touch_distance: float = 0.001
     cloud_points: int = 20000
     points: int = 768
@@ -66,7 +69,7 @@ class ShakeConfig:
 
     def __post_init__(self) -> None:
         for k, v in asdict(self).items():
-            if k in ("seed", "finger_tip_inset"):
+            if k in ("seed", "finger_tip_inset", "finger_margin"):
                 continue
             if not (v > 0):
                 raise ValueError(f"ShakeConfig.{k} must be > 0, got {v}")

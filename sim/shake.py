@@ -156,6 +156,7 @@ def _run(
             float(config.shake_frequency),
             float(config.rotation_amplitude),
             float(config.touch_distance),
+            float(config.finger_margin),
             x, q, v, w, fingers, finger_force, step_index, anchors, closed_x, closed_q, touches, started, bad,
         ]
         launch = lambda: wp.launch(_kernels.step, dim=n, inputs=args)  # noqa: E731
