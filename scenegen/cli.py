@@ -7,6 +7,7 @@ one-line error (no traceback) on bad input.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import os
 import sys
@@ -65,6 +66,22 @@ def _object_options(args):
     )
 
 
+def _add_placement_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("placement")
+    g.add_argument("--placement", choices=("gaussian", "uniform"), default="gaussian")
+    g.add_argument("--gaussian-std", type=_positive(), default=0.1, metavar="METRES", help="std of the position Gaussian (default 0.1)")
+    g.add_argument("--orientation", choices=("stable", "upright"), default="stable")
+    g.add_argument("--max-attempts", type=_positive(int), default=100, help="candidate poses per object")
+
+
+def _placement_options(args):
+    from scenegen.placement import PlacementOptions
+
+    return PlacementOptions(
+        placement=args.placement, gaussian_std=args.gaussian_std, orientation=args.orientation, max_attempts=args.max_attempts
+    )
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="scenegen", description="Physically labelled grasp datasets: objects, grasps, scenes.")
     p.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
@@ -76,10 +93,7 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("--objects", nargs="+", metavar="PATH", help="mesh files, ACRONYM .h5 grasp files or demo:NAME (default: the demo objects)")
     m.add_argument("--num-objects", type=_non_negative_int, metavar="N", help="objects to place, drawn from --objects (default: each once)")
     _add_object_options(m)
-    m.add_argument("--placement", choices=("gaussian", "uniform"), default="gaussian")
-    m.add_argument("--gaussian-std", type=_positive(), default=0.1, metavar="METRES", help="std of the position Gaussian (default 0.1)")
-    m.add_argument("--orientation", choices=("stable", "upright"), default="stable")
-    m.add_argument("--max-attempts", type=_positive(int), default=100, help="candidate poses per object")
+    _add_placement_options(m)
     m.add_argument("--free-height", type=_positive(), metavar="METRES", help="use every surface with this much free height above (shelves)")
     m.add_argument("--grasps", type=_positive(int), default=2000, metavar="N", help="grasps sampled per object without grasps")
     m.add_argument("--no-grasps", action="store_true", help="do not sample or cull grasps")
@@ -117,16 +131,8 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("--objects-per-scene", type=int, nargs=2, default=(3, 6), metavar=("MIN", "MAX"))
     d.add_argument("--grasps", type=_positive(int), default=2000, metavar="N", help="grasps sampled per object without grasps")
     d.add_argument("--label", action="store_true", help="label sampled grasps with the Warp shake simulator")
-    d.add_argument("--placement", choices=("gaussian", "uniform"), default="gaussian")
-    d.add_argument("--gaussian-std", type=_positive(), default=0.1, metavar="METRES")
-    d.add_argument("--orientation", choices=("stable", "upright"), default="stable")
-    d.add_argument("--max-attempts", type=_positive(int), default=100)
-    s2 = d.add_mutually_exclusive_group()
-    s2.add_argument("--object-scale", type=_positive(), metavar="F")
-    s2.add_argument("--object-size", type=_positive(), metavar="METRES")
-    s2.add_argument("--random-size", action="store_true")
-    d.add_argument("--repair", action="store_true")
-    d.add_argument("--mesh-root", metavar="DIR")
+    _add_object_options(d)
+    _add_placement_options(d)
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--workers", type=_positive(int), default=os.cpu_count() or 1)
     d.add_argument("--backend", choices=("local", "dask"), default="local")
@@ -162,7 +168,6 @@ def _parser() -> argparse.ArgumentParser:
 
 def _make_scene(args) -> int:
     from scenegen.pipeline import DEMO_SOURCES, SceneRequest, build_scene
-    from scenegen.placement import PlacementOptions
     from scenegen.scene_io import export_scene_mesh, save_scene
 
     if args.out and not args.out.endswith(".h5"):
@@ -176,12 +181,7 @@ def _make_scene(args) -> int:
         objects=tuple(args.objects) if args.objects else DEMO_SOURCES,
         num_objects=args.num_objects,
         object_options=_object_options(args),
-        placement=PlacementOptions(
-            placement=args.placement,
-            gaussian_std=args.gaussian_std,
-            orientation=args.orientation,
-            max_attempts=args.max_attempts,
-        ),
+        placement=_placement_options(args),
         min_free_height=args.free_height,
         grasps_per_object=args.grasps,
         seed=args.seed,
@@ -246,8 +246,8 @@ def _make_dataset(args) -> int:
         grasps_per_object=args.grasps,
         label=args.label,
         seed=args.seed,
-        placement={"placement": args.placement, "gaussian_std": args.gaussian_std, "orientation": args.orientation, "max_attempts": args.max_attempts},
-        object_options={"scale": args.object_scale, "size": args.object_size, "random_size": args.random_size, "repair": args.repair, "mesh_root": args.mesh_root},
+        placement=dataclasses.asdict(_placement_options(args)),
+        object_options=dataclasses.asdict(_object_options(args)),
     )
     t0 = time.perf_counter()
     executor = make_executor(args.backend, workers=args.workers, scheduler=args.scheduler)

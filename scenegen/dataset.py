@@ -77,13 +77,16 @@ class DatasetSpec:
 
     def to_json(self) -> dict:
         d = dataclasses.asdict(self)
-        d["objects"], d["supports"], d["objects_per_scene"] = list(self.objects), list(self.supports), list(self.objects_per_scene)
-        return d
+        return json.loads(json.dumps(d))  # as it reads back from the manifest (tuples become lists)
 
     @staticmethod
     def from_json(d: dict) -> DatasetSpec:
         d = dict(d)
         d["objects"], d["supports"], d["objects_per_scene"] = tuple(d["objects"]), tuple(d["supports"]), tuple(d["objects_per_scene"])
+        placement = dict(d.get("placement") or {})
+        if "gaussian_offset" in placement:
+            placement["gaussian_offset"] = tuple(placement["gaussian_offset"])
+        d["placement"] = placement
         return DatasetSpec(**d)
 
 
