@@ -107,3 +107,30 @@ def test_viewer_opens_the_real_acronym_grasp_file(mug_h5):
     labels = content.grasps[0].labels
     assert (labels == "success").sum() == 1290 and (labels == "failure").sum() == 710
     assert LABEL_COLORS["success"] != LABEL_COLORS["failure"]
+
+
+def test_view_command_serves_and_stops_on_ctrl_c(scene_path):
+    import signal
+    import socket
+    import subprocess
+    import sys
+    import urllib.request
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    proc = subprocess.Popen([sys.executable, "-m", "scenegen.cli", "view", str(scene_path), "--port", str(port)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        line = ""
+        t0 = time.time()
+        while "viewer of" not in line and time.time() - t0 < 60:
+            line = proc.stdout.readline()
+        assert f"http://127.0.0.1:{port}" in line
+        html = urllib.request.urlopen(f"http://127.0.0.1:{port}", timeout=10).read()
+        assert b"<html" in html.lower()
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=20) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
