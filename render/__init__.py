@@ -9,7 +9,7 @@ import os
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 from render.camera import OPENCV_TO_OPENGL, Camera, look_at, realsense_d435, sample_cameras  # noqa: E402
-from render.pointcloud import backproject, segment_points, to_open3d  # noqa: E402
+from render.pointcloud import backproject, segment_points, to_open3d, write_point_cloud  # noqa: E402
 from render.renderer import Observation, Renderer, RenderError, RenderItem, decode_ids, encode_ids  # noqa: E402
 
 __all__ = [
@@ -21,6 +21,7 @@ __all__ = [
     "backproject",
     "segment_points",
     "to_open3d",
+    "write_point_cloud",
     "Renderer",
     "RenderItem",
     "Observation",

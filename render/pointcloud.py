@@ -6,7 +6,7 @@ import numpy as np
 
 from render.camera import Camera
 
-__all__ = ["backproject", "to_open3d", "segment_points"]
+__all__ = ["backproject", "to_open3d", "segment_points", "write_point_cloud"]
 
 
 def backproject(depth: np.ndarray, camera: Camera, *, world: bool = True) -> tuple[np.ndarray, np.ndarray]:
@@ -52,3 +52,32 @@ def to_open3d(points: np.ndarray, *, voxel_size: float | None = None, normals: b
     if normals:
         pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=30))
     return pc
+
+
+def write_point_cloud(
+    path, points: np.ndarray, *, voxel_size: float | None = None, normals: bool = False, radius: float = 0.01
+):
+    """Write ``points (N, 3)`` as ``.ply`` or ``.pcd`` with open3d (optionally downsampled, with normals),
+    atomically: a temporary file beside it, then a rename. Returns the path."""
+    import contextlib
+    import os
+    import tempfile
+    from pathlib import Path
+
+    import open3d as o3d
+
+    path = Path(path)
+    if path.suffix.lower() not in (".ply", ".pcd"):
+        raise ValueError(f"{path}: point cloud files must end in .ply or .pcd")
+    pc = to_open3d(points, voxel_size=voxel_size, normals=normals, radius=radius)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        if not o3d.io.write_point_cloud(tmp, pc, write_ascii=False):
+            raise OSError(f"{path}: open3d could not write the point cloud")
+        os.replace(tmp, path)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+    return path

@@ -130,7 +130,8 @@ class Renderer:
     """Renders depth, instance masks and point clouds of posed meshes, reusing one context for all views.
 
     Args:
-        items: the meshes to render with their poses and instance ids.
+        items: the meshes to render with their poses and instance ids, or a scene-like record (anything
+            with ``objects``, each with ``asset.mesh`` and ``T_world_object``; ids ``k + 1`` in order).
         width, height: initial framebuffer size (pixels); cameras of another size resize it.
 
     Raises:
@@ -139,7 +140,9 @@ class Renderer:
     Use as a context manager, or call :meth:`close`, to release the GL resources.
     """
 
-    def __init__(self, items: Sequence[RenderItem], *, width: int = 640, height: int = 480) -> None:
+    def __init__(self, items, *, width: int = 640, height: int = 480) -> None:
+        if hasattr(items, "objects"):  # a scene-like record: objects with .asset.mesh and .T_world_object
+            items = [RenderItem(o.asset.mesh, o.T_world_object, k + 1) for k, o in enumerate(items.objects)]
         items = list(items)
         if not items:
             raise ValueError("nothing to render: the scene is empty")

@@ -103,6 +103,7 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("--views", type=_non_negative_int, default=0, metavar="N", help="render N views of the new scene")
     m.add_argument("--views-out", metavar="DIR", help="folder for the views (default: <out>_views)")
     m.add_argument("--rgb", action="store_true", help="also render colour images")
+    m.add_argument("--ply", action="store_true", help="also write each view's point cloud as .ply")
     m.add_argument("--view", action="store_true", help="open the new scene in the web viewer (Ctrl-C stops it)")
 
     r = sub.add_parser("render", help="render views of an existing scene file")
@@ -111,6 +112,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--out", required=True, metavar="DIR")
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--rgb", action="store_true", help="also render colour images")
+    r.add_argument("--ply", action="store_true", help="also write each view's point cloud as .ply")
 
     s = sub.add_parser("sample-grasps", help="sample antipodal grasps of a mesh into an ACRONYM .h5 file")
     s.add_argument("mesh", help="mesh file or demo:NAME")
@@ -193,7 +195,7 @@ def _make_scene(args) -> int:
         export_scene_mesh(args.export, scene)
     if args.views:
         views_out = args.views_out or str(Path(args.out).with_suffix("")) + "_views"
-        _render(scene, views_out, args.views, seed=args.seed, rgb=args.rgb)
+        _render(scene, views_out, args.views, seed=args.seed, rgb=args.rgb, ply=args.ply)
     dt = time.perf_counter() - t0
     n_grasps = sum(len(o.grasps) for o in scene.placed if o.grasps is not None)
     n_free = sum(int(o.grasps.collision_free.sum()) for o in scene.placed if o.grasps is not None)
@@ -309,7 +311,7 @@ def _view(args) -> int:
     return 0
 
 
-def _render(scene, out_dir: str, views: int, *, seed: int, rgb: bool) -> None:
+def _render(scene, out_dir: str, views: int, *, seed: int, rgb: bool, ply: bool = False) -> None:
     from tqdm import tqdm
 
     from scenegen.views import render_views
@@ -318,7 +320,7 @@ def _render(scene, out_dir: str, views: int, *, seed: int, rgb: bool) -> None:
     rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(4)[3])
     t0 = time.perf_counter()
     with tqdm(total=views, desc="render", unit="view", disable=None) as bar:
-        paths = render_views(scene, out_dir, views, rng=rng, rgb=rgb, progress=lambda k: bar.update(1))
+        paths = render_views(scene, out_dir, views, rng=rng, rgb=rgb, clouds=ply, progress=lambda k: bar.update(1))
     print(f"rendered {len(paths)} views to {out_dir} in {time.perf_counter() - t0:.2f} s")
 
 
@@ -326,7 +328,7 @@ def _render_scene(args) -> int:
     from scenegen.scene_io import load_scene
 
     scene = load_scene(args.scene)
-    _render(scene, args.out, args.views, seed=args.seed, rgb=args.rgb)
+    _render(scene, args.out, args.views, seed=args.seed, rgb=args.rgb, ply=args.ply)
     return 0
 
 

@@ -172,15 +172,19 @@ def render_views(
     *,
     rng: np.random.Generator,
     rgb: bool = False,
+    clouds: bool = False,
     progress: Callable[[int], None] | None = None,
     **camera_options,
 ) -> list[Path]:
     """Sample ``count`` cameras, render them with one renderer, write each view's files.
 
+    Args:
+        clouds: also write each view's world-frame cloud as ``view_NNN.ply`` (open3d).
+
     Returns:
         The written ``.npz`` paths.
     """
-    from render import Renderer
+    from render import Renderer, write_point_cloud
 
     if count < 1:
         raise ValueError(f"views must be >= 1, got {count}")
@@ -191,6 +195,8 @@ def render_views(
         for k, cam in enumerate(cameras):
             obs = renderer.render(cam, rgb=rgb)
             paths.append(write_view(out_dir, k, obs, palette=palette))
+            if clouds:
+                write_point_cloud(Path(out_dir) / f"view_{k:03d}.ply", obs.points_world)
             if progress:
                 progress(k + 1)
     return paths

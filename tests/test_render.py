@@ -107,3 +107,17 @@ def test_missing_egl_device_is_a_clear_error(monkeypatch):
     box = demo_asset("box")
     with pytest.raises(RenderError, match="libegl1"):
         Renderer([RenderItem(box.mesh, np.eye(4), 1)])
+
+
+def test_point_cloud_files_and_scene_record(scene, tmp_path):
+    from render import write_point_cloud
+
+    with Renderer(scene) as r:  # a scene-like record is accepted directly
+        obs = r.render(scene_cameras(scene, 1, rng=np.random.default_rng(2))[0])
+    for suffix in (".ply", ".pcd"):
+        p = write_point_cloud(tmp_path / f"cloud{suffix}", obs.points_world, voxel_size=0.005, normals=True)
+        back = o3d.io.read_point_cloud(str(p))
+        assert 0 < len(back.points) < len(obs.points_world) and back.has_normals()
+    with pytest.raises(ValueError, match=".xyz"):
+        write_point_cloud(tmp_path / "cloud.xyz", obs.points_world)
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["cloud.pcd", "cloud.ply"]

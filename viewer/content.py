@@ -84,12 +84,13 @@ def _from_scene(path: Path) -> ViewContent:
         labels[~g.collision_free] = "collided"
         groups.append(GraspGroup(o.name, g.transforms, labels, {"label": g.label, "collision_free": g.collision_free}))
     views = []
-    vdir = path.with_suffix("")
-    vdir = vdir.parent / (vdir.name + "_views")
-    if vdir.is_dir():
+    beside = path.with_suffix("")
+    beside = beside.parent / (beside.name + "_views")  # scenegen make-scene --views
+    files = sorted(beside.glob("view_*.npz")) if beside.is_dir() else sorted(path.parent.glob("view_*.npz"))  # datasets
+    if files:
         from scenegen.views import read_view
 
-        for f in sorted(vdir.glob("view_*.npz")):
+        for f in files:
             v = read_view(f)
             h, w = v["depth"].shape
             views.append(ViewItem(f.stem, v["T_world_camera"], v["K"], w, h, v["depth"], v["points_world"]))
