@@ -28,18 +28,25 @@ def run(workers: int, scenes: int, spec: DatasetSpec) -> tuple[float, dict]:
 
 def main() -> None:
     p = argparse.ArgumentParser()
-    p.add_argument("--scenes", type=int, default=16)
+    p.add_argument("--scenes", type=int, default=96)
     args = p.parse_args()
     spec = DatasetSpec(objects=DEMO_SOURCES, objects_per_scene=(3, 6), views=2, grasps_per_object=2000, seed=0)
     print(f"dataset generation: {args.scenes} scenes, demo assets, 2000 grasps per object, 2 views per scene")
-    base = None
+    base = base_steady = None
     for w in (1, 2):
         dt, manifest = run(w, args.scenes, spec)
         rate = args.scenes / dt * 60
         base = base or rate
+        per_scene = sum(e["seconds"] for e in manifest["done"].values()) / len(manifest["done"])
+        steady = w / per_scene * 60  # scenes/min once objects are sampled and workers are up
+        base_steady = base_steady or steady
         rss = max(e["max_rss_mb"] for e in manifest["done"].values())
-        print(f"{w} worker(s): {dt:6.1f} s, {rate:5.1f} scenes/min, speed-up {rate / base:.2f}x, peak memory per worker {rss:.0f} MB")
-    print("(each worker samples an object's grasps once and reuses them; the first scenes of a run pay for that)")
+        print(
+            f"{w} worker(s): {dt:6.1f} s, {rate:5.1f} scenes/min (speed-up {rate / base:.2f}x); "
+            f"{per_scene:.3f} s per scene in a worker, steady state {steady:5.1f} scenes/min (speed-up {steady / base_steady:.2f}x); "
+            f"peak memory per worker {rss:.0f} MB"
+        )
+    print("(objects are sampled once, in parallel, before the scenes; worker start-up and that phase are in the totals)")
 
 
 if __name__ == "__main__":

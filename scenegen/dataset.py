@@ -36,6 +36,7 @@ log = logging.getLogger(__name__)
 MANIFEST = "manifest.json"
 FORMAT_VERSION = 1
 _worker_cache: dict = {}  # per process: sampled grasps by (source, scale, num, seed)
+_asset_cache: dict = {}  # per process: loaded assets (stable poses and BVHs computed once)
 
 
 @dataclass(frozen=True)
@@ -171,7 +172,7 @@ def _scene_task(job: tuple[str, dict, int]) -> dict:
         label=spec.label,
     )
     t0 = time.perf_counter()
-    scene = build_scene(request, grasp_cache=_worker_cache, grasp_seed=spec.seed)
+    scene = build_scene(request, grasp_cache=_worker_cache, grasp_seed=spec.seed, asset_cache=_asset_cache)
     name = f"{k:06d}"
     tmp = out / ".tmp" / f"{name}.{os.getpid()}"
     if tmp.exists():

@@ -8,6 +8,7 @@ distributed cluster (an existing scheduler, or a local cluster bound to 127.0.0.
 from __future__ import annotations
 
 import logging
+import os
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
@@ -45,6 +46,11 @@ class LocalExecutor:
         if workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
         self.workers = workers
+        # spawned children read these at start-up, before any library sizes its thread pool (the
+        # initializer alone is too late: a child re-imports the parent's main module first)
+        self._saved_env = {v: os.environ.get(v) for v in _THREAD_VARS}
+        for v in _THREAD_VARS:
+            os.environ.setdefault(v, "1")
         self._pool = ProcessPoolExecutor(
             max_workers=workers, mp_context=get_context("spawn"), initializer=_one_thread_per_worker
         )
@@ -60,6 +66,11 @@ class LocalExecutor:
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
+        for v, old in self._saved_env.items():
+            if old is None:
+                os.environ.pop(v, None)
+            else:
+                os.environ[v] = old
 
 
 class DaskExecutor:

@@ -117,7 +117,7 @@ def grasp_file_for(asset: ObjectAsset, grasps: GraspSet, *, mesh_file: str, grip
     return GraspFile(grasps, info, g.name, np.array([g.max_aperture / 2]))
 
 
-def _load_objects(request: SceneRequest, rng: np.random.Generator) -> list[ObjectAsset]:
+def _load_objects(request: SceneRequest, rng: np.random.Generator, asset_cache: dict | None = None) -> list[ObjectAsset]:
     sources = list(request.objects)
     if not sources:
         raise ValueError("no objects given")
@@ -128,10 +128,12 @@ def _load_objects(request: SceneRequest, rng: np.random.Generator) -> list[Objec
             raise ValueError(f"--num-objects must be >= 0, got {request.num_objects}")
         picks = [sources[i] for i in rng.integers(0, len(sources), size=request.num_objects)]
     o = request.object_options
-    cache: dict[str, ObjectAsset] = {}
+    # assets (and what they cache: stable poses, BVH) are reused across scenes when sizes are not random
+    cache: dict = {} if asset_cache is None or o.random_size else asset_cache
     assets = []
     for src in picks:
-        if o.random_size or src not in cache:
+        key = (src, o)
+        if o.random_size or key not in cache:
             asset = load_asset(
                 src,
                 mesh_root=o.mesh_root,
@@ -145,8 +147,8 @@ def _load_objects(request: SceneRequest, rng: np.random.Generator) -> list[Objec
             if o.random_size:
                 assets.append(asset)
                 continue
-            cache[src] = asset
-        assets.append(cache[src])
+            cache[key] = asset
+        assets.append(cache[key])
     return assets
 
 
@@ -163,6 +165,7 @@ def build_scene(
     progress: Callable[[str], None] | None = None,
     grasp_cache: dict | None = None,
     grasp_seed: int | None = None,
+    asset_cache: dict | None = None,
 ) -> Scene:
     """Build one scene from a request: load, place, sample missing grasps, cull grasps in the scene.
 
@@ -171,7 +174,9 @@ def build_scene(
     function of the request alone.
 
     Args:
-        grasp_cache: optional dict (source, scale) -> GraspSet reused across scenes of one process.
+        grasp_cache: optional dict (source, scale, ...) -> GraspSet reused across scenes of one process.
+        asset_cache: optional dict of loaded assets (with their cached stable poses and BVHs) reused
+            across scenes of one process.
     """
     ss = np.random.SeedSequence(request.seed)
     rng_objects, rng_place = (np.random.default_rng(s) for s in ss.spawn(2))
@@ -183,7 +188,7 @@ def build_scene(
         support = demo_asset(request.support[5:])
     else:
         support = load_asset(request.support, scale=request.support_scale, repair=request.object_options.repair)
-    objects = _load_objects(request, rng_objects)
+    objects = _load_objects(request, rng_objects, asset_cache)
     if progress:
         progress(f"placing {len(objects)} objects")
     scene = make_scene(

@@ -101,13 +101,13 @@ def scene_cameras(
 def _npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
     """An ``.npz`` (as ``np.load`` reads it) with fixed zip timestamps, so equal arrays give equal bytes."""
     buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as z:
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as z:
         for name, arr in arrays.items():
             info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
             info.compress_type = zipfile.ZIP_DEFLATED
             data = io.BytesIO()
             np.lib.format.write_array(data, np.ascontiguousarray(arr), allow_pickle=False)
-            z.writestr(info, data.getvalue())
+            z.writestr(info, data.getvalue(), compresslevel=1)
     return buf.getvalue()
 
 
