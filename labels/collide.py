@@ -231,7 +231,6 @@ class MeshCollider:
         hit = np.zeros((n, len(self)), dtype=bool)
         done = np.zeros(n, dtype=bool)
         sizes = boxes[:, 1] - boxes[:, 0]
-        centres = (boxes[:, 0] + boxes[:, 1]) / 2
         corners = boxes[:, 0, None, :] + _CORNERS[None] * sizes[:, None, :]  # (B,8,3)
         world = self._world_boxes(boxes, T_world_gripper)
         box_objects = [fcl.CollisionObject(fcl.Box(*s), fcl.Transform()) for s in sizes]

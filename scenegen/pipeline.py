@@ -8,15 +8,15 @@ from __future__ import annotations
 import logging
 import os
 import zlib
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from labels import GraspFile, GraspSamplingError, GraspSet, Gripper, ObjectInfo, panda, sample_antipodal, write_grasp_file
+from labels import GraspFile, GraspSamplingError, GraspSet, Gripper, ObjectInfo, panda, sample_antipodal
 from scenegen.assets import ObjectAsset, load_asset
-from scenegen.demo import DEMO_OBJECTS, demo_table
+from scenegen.demo import DEMO_OBJECTS
 from scenegen.placement import PlacementOptions
 from scenegen.scene import Scene, add_scene_grasps, make_scene
 
