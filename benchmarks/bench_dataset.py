@@ -28,7 +28,7 @@ def run(workers: int, scenes: int, spec: DatasetSpec) -> tuple[float, dict]:
 
 def main() -> None:
     p = argparse.ArgumentParser()
-    p.add_argument("--scenes", type=int, default=96)
+    p.add_argument("--scenes", type=int, default=200)
     args = p.parse_args()
     spec = DatasetSpec(objects=DEMO_SOURCES, objects_per_scene=(3, 6), views=2, grasps_per_object=2000, seed=0)
     print(f"dataset generation: {args.scenes} scenes, demo assets, 2000 grasps per object, 2 views per scene")
