@@ -7,6 +7,7 @@ from labels.acronym import GraspFile, GraspFileError, ObjectInfo, load_grasps, r
 from labels.antipodal import GraspSamplingError, SamplingResult, sample_antipodal
 from labels.atomic import atomic_output
 from labels.collide import MeshCollider, bvh_model
+from labels.raycast import RayCaster
 from labels.cull import collision_free_grasps
 from labels.grasps import SUCCESS_KEY, GraspSet, check_rigid
 from labels.gripper import Gripper, panda
@@ -28,6 +29,7 @@ __all__ = [
     "sample_antipodal",
     "MeshCollider",
     "bvh_model",
+    "RayCaster",
     "collision_free_grasps",
     "atomic_output",
 ]

@@ -18,6 +18,7 @@ import numpy as np
 import trimesh
 
 from labels.collide import MeshCollider
+from labels.raycast import RayCaster
 from labels.grasps import GraspSet
 from labels.gripper import Gripper
 
@@ -50,29 +51,6 @@ class SamplingResult:
     def rejection_ratio(self) -> float:
         """Rejected candidates / all candidates."""
         return 1.0 - len(self.grasps) / max(self.candidates, 1)
-
-
-class _RayCaster:
-    """open3d ray casting over one mesh (loaded lazily: open3d is heavy)."""
-
-    def __init__(self, mesh: trimesh.Trimesh) -> None:
-        try:
-            import open3d as o3d
-        except ImportError as e:  # pragma: no cover - a declared dependency
-            raise ImportError("antipodal sampling needs open3d: pip install open3d") from e
-        self._o3d = o3d
-        self.scene = o3d.t.geometry.RaycastingScene()
-        self.scene.add_triangles(
-            o3d.core.Tensor(np.asarray(mesh.vertices, dtype=np.float32)),
-            o3d.core.Tensor(np.asarray(mesh.faces, dtype=np.uint32)),
-        )
-
-    def first_hit(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
-        """``(N,)`` distance to the first hit along each ray (inf for none)."""
-        rays = np.concatenate([origins, directions], axis=1).astype(np.float32)
-        out = self.scene.cast_rays(self._o3d.core.Tensor(rays))
-        t_hit = out["t_hit"]
-        return t_hit.numpy().astype(np.float64)  # a copy, made while the tensor is alive
 
 
 def _perpendicular(x: np.ndarray) -> np.ndarray:
@@ -178,7 +156,7 @@ def sample_antipodal(
     if num < 1:
         raise ValueError(f"num must be >= 1, got {num}")
     max_candidates = 200 * num if max_candidates is None else max_candidates
-    caster = _RayCaster(mesh)
+    caster = RayCaster(mesh)
     collider = collider or MeshCollider([mesh], [np.eye(4)])
     boxes = gripper.collision_boxes()
     closing = gripper.closing_box()
@@ -202,7 +180,7 @@ def sample_antipodal(
         v = np.cross(inward, u)
         d = cos_t[:, None] * inward + sin_t[:, None] * (np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v)
         eps = 1e-5
-        t = caster.first_hit(p1 + eps * d, d) + eps
+        t = caster.cast(p1 + eps * d, d)[0] + eps
         angles = rng.random(n) * 2 * np.pi
         no_exit = ~np.isfinite(t)
         too_wide = ~no_exit & (t >= gripper.max_aperture)

@@ -15,6 +15,8 @@ import fcl
 import numpy as np
 import trimesh
 
+from labels.raycast import RayCaster
+
 __all__ = ["MeshCollider", "bvh_model", "leaf_bounds"]
 
 _CORNERS = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], dtype=np.float64)
@@ -94,28 +96,11 @@ class MeshCollider:
         return len(self._objects)
 
     def _occupancy_scene(self, m: int):
-        """open3d ray-casting scene of mesh m (for inside tests), or None if it is not watertight."""
+        """A ray caster of mesh m (for inside tests), or None if it is not watertight."""
         if m not in self._scenes:
             mesh = self._meshes[m]
-            if not mesh.is_watertight:
-                self._scenes[m] = None
-            else:
-                import open3d as o3d
-
-                scene = o3d.t.geometry.RaycastingScene()
-                scene.add_triangles(
-                    o3d.core.Tensor(np.asarray(mesh.vertices, dtype=np.float32)),
-                    o3d.core.Tensor(np.asarray(mesh.faces, dtype=np.uint32)),
-                )
-                self._scenes[m] = scene
+            self._scenes[m] = RayCaster(mesh) if mesh.is_watertight else None
         return self._scenes[m]
-
-    @staticmethod
-    def _occupancy(scene, points: np.ndarray) -> np.ndarray:
-        import open3d as o3d
-
-        occupancy = scene.compute_occupancy(o3d.core.Tensor(points.astype(np.float32)))
-        return occupancy.numpy().copy() > 0.5
 
     def candidates(
         self,
@@ -248,7 +233,7 @@ class MeshCollider:
             if scene is not None:
                 T = self.T_mesh_world[m] @ T_world_gripper[n_idx]
                 pts = np.matmul(corners[b_idx], T[:, :3, :3].transpose(0, 2, 1)) + T[:, None, :3, 3]
-                occ = self._occupancy(scene, pts.reshape(-1, 3)).reshape(-1, 8)
+                occ = scene.inside(pts.reshape(-1, 3)).reshape(-1, 8)
                 sure = occ.any(axis=1) & ~occ.all(axis=1)
                 hit[n_idx[sure], m] = True
                 n_idx, b_idx = n_idx[~sure], b_idx[~sure]

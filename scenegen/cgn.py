@@ -37,19 +37,17 @@ def finger_contacts(mesh_world, T_world_grasps: np.ndarray, *, aperture: float |
     Returns:
         ``(N, 2, 3)`` contacts (+x finger, -x finger) and ``(N,)`` bool: both found.
     """
-    import open3d as o3d
+    from labels.raycast import RayCaster
 
     g = panda()
     half = (aperture or g.max_aperture) / 2
     depth = g.tcp_depth if tcp_depth is None else tcp_depth
-    rs = o3d.t.geometry.RaycastingScene()
-    rs.add_triangles(o3d.core.Tensor(np.asarray(mesh_world.vertices, np.float32)), o3d.core.Tensor(np.asarray(mesh_world.faces, np.uint32)))
+    caster = RayCaster(mesh_world)
     x = T_world_grasps[:, :3, 0]
     centre = T_world_grasps[:, :3, 3] + depth * T_world_grasps[:, :3, 2]
     origins = np.concatenate([centre + half * x, centre - half * x])
     dirs = np.concatenate([-x, x])
-    ans = rs.cast_rays(o3d.core.Tensor(np.concatenate([origins, dirs], 1).astype(np.float32)))
-    t = ans["t_hit"].numpy().astype(np.float64)
+    t, _ = caster.cast(origins, dirs)
     hit = np.isfinite(t) & (t <= 2 * half)
     pts = origins + np.where(hit, t, 0)[:, None] * dirs
     n = len(T_world_grasps)

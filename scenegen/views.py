@@ -54,18 +54,12 @@ def _palette(n: int) -> np.ndarray:
 
 
 def _free_space(scene: Scene, clearance: float) -> Callable[[np.ndarray], np.ndarray]:
-    import open3d as o3d
+    from labels.raycast import RayCaster
 
-    rs = o3d.t.geometry.RaycastingScene()
-    for o in scene.objects:
-        m = o.mesh_world
-        rs.add_triangles(o3d.core.Tensor(m.vertices.astype(np.float32)), o3d.core.Tensor(m.faces.astype(np.uint32)))
+    caster = RayCaster([o.mesh_world for o in scene.objects])
 
     def is_free(points: np.ndarray) -> np.ndarray:
-        pts = o3d.core.Tensor(np.asarray(points, dtype=np.float32))
-        occupancy = rs.compute_occupancy(pts)
-        distance = rs.compute_distance(pts)
-        return (occupancy.numpy() < 0.5) & (distance.numpy() > clearance)
+        return ~caster.inside(points) & (caster.distance(points) > clearance)
 
     return is_free
 
