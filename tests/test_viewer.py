@@ -134,3 +134,23 @@ def test_view_command_serves_and_stops_on_ctrl_c(scene_path):
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def test_clicking_a_grasp_reports_it(scene_path):
+    from types import SimpleNamespace
+
+    content = content_from_path(scene_path)
+    v = Viewer(content, OPTIONS)
+    try:
+        (obj, label), (handle, idx) = next(iter(v._grasp_nodes.items()))
+        grp = next(g for g in content.grasps if g.object_name == obj)
+        k = len(idx) // 2
+        T = grp.transforms[idx]
+        centre = T[k, :3, 3] + 0.09 * T[k, :3, 2]
+        origin = centre + np.array([0.0, 0.0, 1.0])
+        v._clicked(SimpleNamespace(ray_origin=tuple(origin), ray_direction=(0.0, 0.0, -1.0)), grp, idx, T)
+        assert v.last_click["index"] == int(idx[k]) and v.last_click["label"] == label
+        assert set(v.last_click["metrics"]) == {"label", "collision_free"}
+        assert f"grasp {int(idx[k])}" in v.info.content
+    finally:
+        v.server.stop()
