@@ -1,5 +1,7 @@
 """Scene grasp culling: ACRONYM Table + 10 Mugs with the Mug's 2000 grasps each, against a per-grasp
 FCL reference (same geometry, one grasp at a time) in the same run. Prints grasps/s, ratio, agreement.
+The batched path is one Warp launch (triangle tree + box-triangle separating axes); FCL decides only the
+triples within a micrometre of touching.
 
     python benchmarks/bench_cull.py
 """
@@ -61,7 +63,7 @@ def main() -> None:
     print(f"batched:   {t_fast:.3f} s  {n / t_fast:,.0f} grasps/s  (median of 3)")
     print(f"per-grasp: {t_ref:.3f} s  {n / t_ref:,.0f} grasps/s")
     print(f"ratio: {t_ref / t_fast:.1f}x   identical labels: {bool((free == ref).all())} ({int((free != ref).sum())} differ)")
-    print(f"collision-free: {free.mean():.3f}")
+    print(f"collision-free: {free.mean():.3f}; FCL calls for undecided (grasp, box, mesh) triples: {collider.fcl_calls}")
 
 
 if __name__ == "__main__":

@@ -1,10 +1,13 @@
-"""Batched collision checks of gripper boxes against posed meshes (python-fcl).
+"""Batched collision checks of gripper boxes against posed meshes.
 
-Broad phase in numpy over all grasps at once (bounding boxes, then leaf boxes of the mesh's triangles);
-then a vectorised sure-hit test (a box with corners both inside and outside a watertight mesh must cross
-its surface; open3d's occupancy query); then FCL's exact box-vs-BVH test only for what is still undecided.
-Collision geometry is built once per :class:`MeshCollider`. The result equals FCL on every triple
-(up to points that lie within float precision of a surface).
+All grasps go through one Warp launch (:mod:`labels._box_mesh_kernels`, CPU): a bounding-volume tree of
+each mesh's triangles as broad phase, then an exact box-triangle separating-axis test in float64. Whatever that
+test cannot decide - a box within ``eps`` (1 micrometre) of touching a triangle - goes to python-fcl's
+box-vs-BVH test, so every answer is FCL's. Collision geometry (Warp meshes, FCL BVHs) is built once per
+:class:`MeshCollider`.
+
+Semantics are FCL's for a triangle soup: a box touches a mesh when it touches one of its triangles (a box
+wholly inside a closed mesh does not).
 """
 
 from __future__ import annotations
@@ -15,38 +18,10 @@ import fcl
 import numpy as np
 import trimesh
 
-from labels.raycast import RayCaster
+__all__ = ["MeshCollider", "bvh_model", "triangle_tree"]
 
-__all__ = ["MeshCollider", "bvh_model", "leaf_bounds"]
-
-_CORNERS = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], dtype=np.float64)
-
-
-def leaf_bounds(mesh: trimesh.Trimesh, *, leaf_size: int = 128) -> np.ndarray:
-    """Bounds of a flat partition of the triangles (median splits on centroids).
-
-    Every triangle lies inside one leaf box, so a box that overlaps no leaf touches no triangle.
-
-    Returns:
-        ``(L, 2, 3)`` min/max corners of the leaves, mesh frame.
-    """
-    tris = np.asarray(mesh.triangles, dtype=np.float64)
-    centroids = tris.mean(axis=1)
-    stack = [np.arange(len(tris))]
-    leaves = []
-    while stack:
-        idx = stack.pop()
-        if len(idx) <= leaf_size:
-            pts = tris[idx].reshape(-1, 3)
-            leaves.append([pts.min(axis=0), pts.max(axis=0)])
-            continue
-        c = centroids[idx]
-        axis = int(np.argmax(c.max(axis=0) - c.min(axis=0)))
-        order = idx[np.argsort(c[:, axis], kind="stable")]
-        half = len(order) // 2
-        stack += [order[:half], order[half:]]
-    return np.asarray(leaves, dtype=np.float64)
-
+#: Below this distance (m) from touching, FCL decides.
+EPS = 1e-6
 
 
 def bvh_model(mesh: trimesh.Trimesh) -> fcl.BVHModel:
@@ -58,13 +33,123 @@ def bvh_model(mesh: trimesh.Trimesh) -> fcl.BVHModel:
     return bvh
 
 
+def triangle_tree(mesh: trimesh.Trimesh, *, leaf_size: int = 8) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A bounding-volume tree of the triangles (median splits of centroids along the widest axis).
+
+    Returns:
+        ``(K, 2, 3)`` node bounds (mesh frame), ``(K,)`` int first, ``(K,)`` int count, ``(F,)`` face order.
+        Node 0 is the root. An inner node has ``count == 0`` and children ``first``, ``first + 1``; a leaf
+        holds faces ``order[first:first + count]``. Every triangle lies inside each node on its path.
+    """
+    tris = np.asarray(mesh.triangles, dtype=np.float64)
+    t_lo, t_hi = tris.min(axis=1), tris.max(axis=1)
+    centroids = tris.mean(axis=1)
+    bounds, first, count, order = [None], [0], [0], []
+    todo = [(0, np.arange(len(tris)))]
+    while todo:
+        node, idx = todo.pop()
+        bounds[node] = (t_lo[idx].min(axis=0), t_hi[idx].max(axis=0))
+        if len(idx) <= leaf_size:
+            first[node], count[node] = len(order), len(idx)
+            order.extend(idx.tolist())
+            continue
+        c = centroids[idx]
+        axis = int(np.argmax(c.max(axis=0) - c.min(axis=0)))
+        idx = idx[np.argsort(c[:, axis], kind="stable")]
+        half = len(idx) // 2
+        first[node] = len(bounds)
+        bounds += [None, None]
+        first += [0, 0]
+        count += [0, 0]
+        todo += [(first[node], idx[:half]), (first[node] + 1, idx[half:])]
+    return (
+        np.asarray(bounds, dtype=np.float64).reshape(-1, 2, 3),
+        np.asarray(first, dtype=np.int32),
+        np.asarray(count, dtype=np.int32),
+        np.asarray(order, dtype=np.int64),
+    )
+
+
+class _WarpGeometry:
+    """The meshes as Warp arrays: one triangle tree per distinct mesh, float64 vertices, global indices."""
+
+    def __init__(self, meshes: Sequence[trimesh.Trimesh], poses: np.ndarray) -> None:
+        import warp as wp
+
+        from labels import _box_mesh_kernels
+
+        wp.config.log_level = max(wp.config.log_level, wp.LOG_ERROR)  # no banner or load messages
+        wp.init()
+        self.wp, self.kernels = wp, _box_mesh_kernels
+        unique: dict[int, int] = {}
+        verts, faces, lo, hi, first, count, roots = [], [], [], [], [], [], []
+        n_verts = n_faces = n_nodes = 0
+        root_of = []
+        for mesh in meshes:
+            key = id(mesh)
+            if key not in unique:
+                unique[key] = len(roots)
+                v = np.asarray(mesh.vertices, dtype=np.float64)
+                f = np.asarray(mesh.faces, dtype=np.int32)
+                bounds, fst, cnt, order = triangle_tree(mesh)
+                verts.append(v)
+                faces.append(f[order] + n_verts)
+                lo.append(bounds[:, 0])
+                hi.append(bounds[:, 1])
+                first.append(np.where(cnt > 0, fst + n_faces, fst + n_nodes))
+                count.append(cnt)
+                roots.append(n_nodes)
+                n_verts += len(v)
+                n_faces += len(f)
+                n_nodes += len(bounds)
+            root_of.append(roots[unique[key]])
+        cpu = "cpu"
+        self.root = wp.array(np.asarray(root_of, dtype=np.int32), dtype=wp.int32, device=cpu)
+        self.node_lo = wp.array(np.concatenate(lo), dtype=wp.vec3d, device=cpu)
+        self.node_hi = wp.array(np.concatenate(hi), dtype=wp.vec3d, device=cpu)
+        self.node_first = wp.array(np.concatenate(first).astype(np.int32), dtype=wp.int32, device=cpu)
+        self.node_count = wp.array(np.concatenate(count), dtype=wp.int32, device=cpu)
+        self.verts = wp.array(np.concatenate(verts), dtype=wp.vec3d, device=cpu)
+        self.faces = wp.array(np.concatenate(faces), dtype=wp.vec3i, device=cpu)
+        self.T_mesh_world = wp.array(np.linalg.inv(poses), dtype=wp.mat44d, device=cpu)
+
+    def status(self, boxes: np.ndarray, T_world_gripper: np.ndarray, exclude: np.ndarray, stop_at_first: bool) -> np.ndarray:
+        """``(N, B, M)`` int32: OVERLAP / UNDECIDED / SEPARATED per (grasp, box, mesh)."""
+        wp, k = self.wp, self.kernels
+        n, nb, nm = len(T_world_gripper), len(boxes), self.root.shape[0]
+        out = wp.zeros((n, nb, nm), dtype=wp.int32, device="cpu")
+        wp.launch(
+            k.boxes_vs_meshes,
+            dim=n,
+            inputs=[
+                wp.array(T_world_gripper, dtype=wp.mat44d, device="cpu"),
+                wp.array(exclude.astype(np.int32), dtype=wp.int32, device="cpu"),
+                wp.array((boxes[:, 0] + boxes[:, 1]) / 2, dtype=wp.vec3d, device="cpu"),
+                wp.array((boxes[:, 1] - boxes[:, 0]) / 2, dtype=wp.vec3d, device="cpu"),
+                self.T_mesh_world,
+                self.root,
+                self.node_lo,
+                self.node_hi,
+                self.node_first,
+                self.node_count,
+                self.verts,
+                self.faces,
+                wp.float64(EPS),
+                int(stop_at_first),
+                out,
+            ],
+            device="cpu",
+        )
+        return out.numpy()
+
+
 class MeshCollider:
-    """FCL geometry of M posed meshes, for many box queries.
+    """Collision geometry of M posed meshes, for many box queries.
 
     Args:
-        meshes: M meshes, each in its own frame (m).
+        meshes: M meshes, each in its own frame (m). The same mesh object given twice is stored once.
         poses: M ``(4, 4)`` poses ``T_world_mesh``.
-        bvhs: optional prebuilt BVHs (one per mesh, e.g. cached per asset), so that nothing is rebuilt.
+        bvhs: optional prebuilt FCL BVHs (one per mesh, e.g. cached per asset), so that nothing is rebuilt.
     """
 
     def __init__(
@@ -78,102 +163,24 @@ class MeshCollider:
         if len(poses) != len(meshes):
             raise ValueError(f"{len(meshes)} meshes but {len(poses)} poses")
         self.poses = poses
-        self.T_mesh_world = np.linalg.inv(poses)
-        self.bounds = np.array([m.bounds for m in meshes], dtype=np.float64).reshape(-1, 2, 3)
-        self.leaves = [leaf_bounds(m) for m in meshes]
         self._meshes = list(meshes)
-        self._scenes: dict[int, object] = {}
-        world = []
-        for b, p in zip(self.bounds, poses):
-            pts = (b[0] + _CORNERS * (b[1] - b[0])) @ p[:3, :3].T + p[:3, 3]
-            world.append([pts.min(axis=0), pts.max(axis=0)])
-        self.world_bounds = np.asarray(world, dtype=np.float64).reshape(-1, 2, 3)
-        bvhs = [bvh_model(m) for m in meshes] if bvhs is None else list(bvhs)
-        self._objects = [fcl.CollisionObject(b, fcl.Transform(p[:3, :3], p[:3, 3])) for b, p in zip(bvhs, poses)]
+        self._bvhs = None if bvhs is None else list(bvhs)
+        self._objects: list[fcl.CollisionObject] | None = None
+        self._warp: _WarpGeometry | None = None
         self._request = fcl.CollisionRequest()
+        #: how many FCL box-vs-mesh calls the last query needed (the undecided triples)
+        self.fcl_calls = 0
 
     def __len__(self) -> int:
-        return len(self._objects)
+        return len(self._meshes)
 
-    def _occupancy_scene(self, m: int):
-        """A ray caster of mesh m (for inside tests), or None if it is not watertight."""
-        if m not in self._scenes:
-            mesh = self._meshes[m]
-            self._scenes[m] = RayCaster(mesh) if mesh.is_watertight else None
-        return self._scenes[m]
-
-    def candidates(
-        self,
-        boxes: np.ndarray,
-        T_world_gripper: np.ndarray,
-        *,
-        exclude: np.ndarray | None = None,
-        margin: float = 0.0,
-    ) -> np.ndarray:
-        """Broad phase: which (grasp, box, mesh) may touch.
-
-        Three conservative tests, each only on what passed the one before: world bounding boxes, the
-        box's bounding box in the mesh frame against the mesh bounds, then against the leaf boxes of the
-        mesh's triangles (:func:`leaf_bounds`). A triple that fails any of them cannot collide.
-
-        Args:
-            boxes: ``(B, 2, 3)`` min/max box corners in the gripper frame.
-            T_world_gripper: ``(N, 4, 4)`` gripper poses.
-            exclude: optional ``(N,)`` int mesh index to skip per grasp (-1: none).
-            margin: grow the mesh bounds by this much (m).
-
-        Returns:
-            ``(N, B, M)`` bool.
-        """
-        boxes = np.asarray(boxes, dtype=np.float64)
-        T_world_gripper = np.asarray(T_world_gripper, dtype=np.float64).reshape(-1, 4, 4)
-        world = self._world_boxes(boxes, T_world_gripper)
-        out = np.zeros((len(T_world_gripper), len(boxes), len(self)), dtype=bool)
-        everyone = np.arange(len(T_world_gripper))
-        for m in range(len(self)):
-            n_idx, b_idx = self._mesh_candidates(m, boxes, T_world_gripper, world, everyone, exclude, margin)
-            out[n_idx, b_idx, m] = True
-        return out
-
-    @staticmethod
-    def _world_boxes(boxes: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """World bounding boxes of the gripper boxes: centres and half-sizes, each ``(N, B, 3)``."""
-        c = (boxes[:, 0] + boxes[:, 1]) / 2
-        h = (boxes[:, 1] - boxes[:, 0]) / 2
-        R = T[:, None, :3, :3]
-        mid = (R * c[None, :, None, :]).sum(axis=-1) + T[:, None, :3, 3]
-        half = (np.abs(R) * h[None, :, None, :]).sum(axis=-1)
-        return mid, half
-
-    def _mesh_candidates(self, m, boxes, T_world_gripper, world, active, exclude, margin=0.0):
-        """Broad phase against mesh ``m`` for the grasps ``active``: the (grasp, box) index pairs left."""
-        mid_w, half_w = world[0][active], world[1][active]
-        wb = self.world_bounds[m]
-        near = np.all((mid_w + half_w >= wb[0] - margin) & (mid_w - half_w <= wb[1] + margin), axis=-1)
-        if exclude is not None:
-            near &= (np.asarray(exclude)[active] != m)[:, None]
-        a_idx, b_idx = np.nonzero(near)
-        n_idx = active[a_idx]
-        if len(n_idx) == 0:
-            return n_idx, b_idx
-        c = (boxes[:, 0] + boxes[:, 1]) / 2
-        h = (boxes[:, 1] - boxes[:, 0]) / 2
-        # the box's bounding box in the mesh frame: centre R c + t, half-size |R| h
-        T = self.T_mesh_world[m] @ T_world_gripper[n_idx]  # (P,4,4) T_mesh_gripper
-        mid = (T[:, :3, :3] * c[b_idx, None, :]).sum(axis=-1) + T[:, :3, 3]
-        half = (np.abs(T[:, :3, :3]) * h[b_idx, None, :]).sum(axis=-1)
-        lo, hi = mid - half, mid + half
-        keep = np.all((hi >= self.bounds[m, 0] - margin) & (lo <= self.bounds[m, 1] + margin), axis=-1)
-        n_idx, b_idx, lo, hi = n_idx[keep], b_idx[keep], lo[keep], hi[keep]
-        leaves = self.leaves[m]
-        fine = np.zeros(len(n_idx), dtype=bool)
-        step = max(1, 1_000_000 // max(len(leaves), 1))
-        for s in range(0, len(n_idx), step):
-            l, u = lo[s : s + step, None], hi[s : s + step, None]
-            fine[s : s + step] = np.any(
-                np.all((u >= leaves[None, :, 0] - margin) & (l <= leaves[None, :, 1] + margin), axis=-1), axis=1
-            )
-        return n_idx[fine], b_idx[fine]
+    @property
+    def fcl_objects(self) -> list[fcl.CollisionObject]:
+        """The meshes as posed FCL collision objects (built on first use)."""
+        if self._objects is None:
+            bvhs = self._bvhs or [bvh_model(m) for m in self._meshes]
+            self._objects = [fcl.CollisionObject(b, fcl.Transform(p[:3, :3], p[:3, 3])) for b, p in zip(bvhs, self.poses)]
+        return self._objects
 
     def collide_boxes(
         self,
@@ -191,7 +198,7 @@ class MeshCollider:
                 object the grasp belongs to.
 
         Returns:
-            ``(N, M)`` bool: grasp n's gripper touches or penetrates mesh m (FCL box-vs-BVH test).
+            ``(N, M)`` bool: grasp n's gripper touches or penetrates mesh m (FCL's answer).
         """
         return self._collide(boxes, T_world_gripper, exclude, stop_at_first=False)
 
@@ -209,42 +216,34 @@ class MeshCollider:
         return self._collide(boxes, T_world_gripper, exclude, stop_at_first=True).any(axis=1)
 
     def _collide(self, boxes, T_world_gripper, exclude, *, stop_at_first: bool) -> np.ndarray:
-        boxes = np.asarray(boxes, dtype=np.float64)
-        T_world_gripper = np.asarray(T_world_gripper, dtype=np.float64).reshape(-1, 4, 4)
+        from labels._box_mesh_kernels import OVERLAP, UNDECIDED
+
+        boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 2, 3)
+        T_world_gripper = np.ascontiguousarray(np.asarray(T_world_gripper, dtype=np.float64).reshape(-1, 4, 4))
         n = len(T_world_gripper)
-        exclude = None if exclude is None else np.asarray(exclude).reshape(n)
-        hit = np.zeros((n, len(self)), dtype=bool)
-        done = np.zeros(n, dtype=bool)
-        sizes = boxes[:, 1] - boxes[:, 0]
-        corners = boxes[:, 0, None, :] + _CORNERS[None] * sizes[:, None, :]  # (B,8,3)
-        world = self._world_boxes(boxes, T_world_gripper)
-        box_objects = [fcl.CollisionObject(fcl.Box(*s), fcl.Transform()) for s in sizes]
-        R = T_world_gripper[:, :3, :3]
-        t_box = world[0]  # box centres in the world, (N,B,3)
-        request, result = self._request, fcl.CollisionResult()
-        everyone = np.arange(n)
-        for m, target in enumerate(self._objects):
-            active = np.flatnonzero(~done) if stop_at_first else everyone
-            n_idx, b_idx = self._mesh_candidates(m, boxes, T_world_gripper, world, active, exclude)
-            if len(n_idx) == 0:
-                continue
-            # sure hits: a box with corners both inside and outside a watertight mesh crosses its surface
-            scene = self._occupancy_scene(m)
-            if scene is not None:
-                T = self.T_mesh_world[m] @ T_world_gripper[n_idx]
-                pts = np.matmul(corners[b_idx], T[:, :3, :3].transpose(0, 2, 1)) + T[:, None, :3, 3]
-                occ = scene.inside(pts.reshape(-1, 3)).reshape(-1, 8)
-                sure = occ.any(axis=1) & ~occ.all(axis=1)
-                hit[n_idx[sure], m] = True
-                n_idx, b_idx = n_idx[~sure], b_idx[~sure]
-            # FCL narrow phase for what is still undecided, grouped by box
-            for b in np.unique(b_idx):
-                obj = box_objects[b]
-                for i in n_idx[b_idx == b]:
-                    if hit[i, m]:
-                        continue
-                    obj.setTransform(fcl.Transform(R[i], t_box[i, b]))
-                    if fcl.collide(obj, target, request, result):
-                        hit[i, m] = True
-            done |= hit[:, m]
+        exclude = np.full(n, -1, dtype=np.int64) if exclude is None else np.asarray(exclude, dtype=np.int64).reshape(n)
+        if n == 0 or len(self) == 0:
+            return np.zeros((n, len(self)), dtype=bool)
+        if self._warp is None:
+            self._warp = _WarpGeometry(self._meshes, self.poses)
+        status = self._warp.status(boxes, T_world_gripper, exclude, stop_at_first)
+        hit = (status == OVERLAP).any(axis=1)
+        # FCL for the triples the separating-axis test left undecided (within EPS of touching)
+        undecided = (status == UNDECIDED) & ~hit[:, None, :]
+        if stop_at_first:
+            undecided &= ~hit.any(axis=1)[:, None, None]
+        self.fcl_calls = 0
+        if undecided.any():
+            sizes = boxes[:, 1] - boxes[:, 0]
+            shapes = [fcl.Box(*s) for s in sizes]
+            centres = (boxes[:, 0] + boxes[:, 1]) / 2
+            result = fcl.CollisionResult()
+            for i, b, m in zip(*np.nonzero(undecided)):
+                if hit[i, m] or (stop_at_first and hit[i].any()):
+                    continue
+                R, t = T_world_gripper[i, :3, :3], T_world_gripper[i, :3, 3]
+                box = fcl.CollisionObject(shapes[b], fcl.Transform(R, R @ centres[b] + t))
+                self.fcl_calls += 1
+                if fcl.collide(box, self.fcl_objects[m], self._request, result):
+                    hit[i, m] = True
         return hit

@@ -20,8 +20,9 @@ def collision_free_grasps(
 ) -> list[np.ndarray]:
     """Which grasps are free of every mesh but their own object's.
 
-    All grasps of all objects go through one broad phase (bounding boxes, numpy) and FCL only where
-    that cannot decide, so the result equals checking each grasp alone with FCL.
+    All grasps of all objects go through one batched test (:class:`MeshCollider`: a bounding-volume
+    tree and an exact box-triangle test in one Warp launch) and FCL only where that cannot decide (within
+    a micrometre of touching), so the result equals checking each grasp alone with FCL.
 
     Args:
         gripper: the gripper, checked fully open (the pre-grasp).

@@ -3,7 +3,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from labels import GraspSamplingError, MeshCollider, collision_free_grasps, panda, sample_antipodal
+from labels import GraspSamplingError, MeshCollider, bvh_model, collision_free_grasps, panda, sample_antipodal
+from scipy.spatial.transform import Rotation
+
+from labels._box_mesh_kernels import OVERLAP, SEPARATED, UNDECIDED
 from labels.antipodal import points_in_box
 from scenegen import add_scene_grasps, demo_asset
 
@@ -70,23 +73,9 @@ def test_too_big_for_the_aperture():
 
 def _reference(collider_meshes, poses, T_all, owners):
     """Per-grasp FCL: fresh box objects, every box against every other mesh, one grasp at a time."""
-    g = panda()
-    objs = []
-    for m, p in zip(collider_meshes, poses):
-        bvh = fcl.BVHModel()
-        bvh.beginModel(len(m.vertices), len(m.faces))
-        bvh.addSubModel(m.vertices, m.faces)
-        bvh.endModel()
-        objs.append(fcl.CollisionObject(bvh, fcl.Transform(p[:3, :3], p[:3, 3])))
-    free = np.ones(len(T_all), bool)
-    for i, (T, own) in enumerate(zip(T_all, owners)):
-        for lo, hi in g.collision_boxes():
-            Tb = T @ trimesh.transformations.translation_matrix((lo + hi) / 2)
-            box = fcl.CollisionObject(fcl.Box(*(hi - lo)), fcl.Transform(Tb[:3, :3], Tb[:3, 3]))
-            for k, o in enumerate(objs):
-                if k != own and fcl.collide(box, o, fcl.CollisionRequest(), fcl.CollisionResult()):
-                    free[i] = False
-    return free
+    hits = _fcl_triples(collider_meshes, poses, T_all, panda().collision_boxes())
+    hits[np.arange(len(T_all)), owners] = False
+    return ~hits.any(axis=1)
 
 
 def test_scene_culling_equals_per_grasp_fcl(mug_table_scene):
@@ -111,3 +100,50 @@ def test_cull_excludes_own_object_only():
     T[0, :3, 3] = [0, 0, -0.05]  # palm inside the first box
     assert collision_free_grasps(panda(), collider, [T, T], [0, 1])[0].tolist() == [True]
     assert collision_free_grasps(panda(), collider, [T, T], [0, 1])[1].tolist() == [False]
+
+
+def _fcl_triples(meshes, poses, T_all, boxes):
+    """(N, M) FCL answers, every box against every mesh, one grasp at a time."""
+    objs = [fcl.CollisionObject(bvh_model(m), fcl.Transform(p[:3, :3], p[:3, 3])) for m, p in zip(meshes, poses)]
+    out = np.zeros((len(T_all), len(meshes)), bool)
+    for i, T in enumerate(T_all):
+        for lo, hi in boxes:
+            Tb = T @ trimesh.transformations.translation_matrix((lo + hi) / 2)
+            box = fcl.CollisionObject(fcl.Box(*(hi - lo)), fcl.Transform(Tb[:3, :3], Tb[:3, 3]))
+            for k, o in enumerate(objs):
+                out[i, k] |= fcl.collide(box, o, fcl.CollisionRequest(), fcl.CollisionResult())
+    return out
+
+
+def test_collide_boxes_equals_fcl_on_random_poses(mug_asset):
+    """Random gripper poses around a non-convex mug and a box: every (grasp, mesh) answer is FCL's."""
+    rng = np.random.default_rng(3)
+    meshes = [mug_asset.mesh, demo_asset("box").mesh]
+    poses = [np.eye(4), trimesh.transformations.translation_matrix([0.12, 0.0, 0.0])]
+    n = 400
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, :3, :3] = Rotation.random(n, random_state=rng).as_matrix()
+    T[:, :3, 3] = rng.uniform([-0.15, -0.15, -0.15], [0.27, 0.15, 0.2], size=(n, 3))
+    boxes = panda().collision_boxes()
+    got = MeshCollider(meshes, poses).collide_boxes(boxes, T)
+    ref = _fcl_triples(meshes, poses, T, boxes)
+    np.testing.assert_array_equal(got, ref)
+    assert 0.1 < got.mean() < 0.9
+    np.testing.assert_array_equal(MeshCollider(meshes, poses).in_collision(boxes, T), ref.any(axis=1))
+
+
+def test_touching_faces_go_to_fcl():
+    """A finger face flush with a box face (distance 0) is left to FCL, and the answer matches FCL's."""
+    box = trimesh.creation.box(extents=[0.04, 0.04, 0.04])
+    boxes = panda().collision_boxes()
+    lo, hi = boxes[1]  # a finger
+    T = np.tile(np.eye(4), (3, 1, 1))
+    for i, gap in enumerate([0.0, 1e-3, -1e-3]):
+        T[i, :3, 3] = [0.02 - lo[0] + gap, 0.0, -(lo[2] + hi[2]) / 2]  # finger's inner face at x = 0.02 + gap
+    collider = MeshCollider([box], [np.eye(4)])
+    got = collider.collide_boxes(boxes[1:2], T)[:, 0]
+    status = collider._warp.status(boxes[1:2], T, np.full(3, -1), False)[:, 0, 0]
+    assert status.tolist() == [UNDECIDED, SEPARATED, OVERLAP]
+    ref = _fcl_triples([box], [np.eye(4)], T, boxes[1:2])[:, 0]
+    np.testing.assert_array_equal(got, ref)
+    assert got[1] == False and got[2] == True  # noqa: E712
