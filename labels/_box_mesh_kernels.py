@@ -110,7 +110,7 @@ def boxes_vs_meshes(
     faces: wp.array(dtype=wp.vec3i),
     eps: wp.float64,
     stop_at_first: int,
-    status: wp.array3d(dtype=wp.int32),
+    status: wp.array3d(dtype=wp.int8),
 ):
     """Per grasp n, ``status[n, b, m]``: OVERLAP if box b touches mesh m, UNDECIDED if within eps, else 0.
 
@@ -163,7 +163,7 @@ def boxes_vs_meshes(
                         result = UNDECIDED
                 if result == OVERLAP:
                     break
-            status[n, b, m] = result
+            status[n, b, m] = wp.int8(result)
             if result == OVERLAP:
                 if stop_at_first != 0:
                     return

@@ -114,10 +114,10 @@ class _WarpGeometry:
         self.T_mesh_world = wp.array(np.linalg.inv(poses), dtype=wp.mat44d, device=cpu)
 
     def status(self, boxes: np.ndarray, T_world_gripper: np.ndarray, exclude: np.ndarray, stop_at_first: bool) -> np.ndarray:
-        """``(N, B, M)`` int32: OVERLAP / UNDECIDED / SEPARATED per (grasp, box, mesh)."""
+        """``(N, B, M)`` int8: OVERLAP / UNDECIDED / SEPARATED per (grasp, box, mesh)."""
         wp, k = self.wp, self.kernels
         n, nb, nm = len(T_world_gripper), len(boxes), self.root.shape[0]
-        out = wp.zeros((n, nb, nm), dtype=wp.int32, device="cpu")
+        out = wp.zeros((n, nb, nm), dtype=wp.int8, device="cpu")
         wp.launch(
             k.boxes_vs_meshes,
             dim=n,

@@ -2,8 +2,8 @@
 
 Frame: the gripper's initial frame (ACRONYM convention: z approach, x closing). The hand is kinematic;
 the two fingers are velocity-controlled prismatic joints along x; the object is a free rigid body whose
-surface is a set of points. Contact: penalty normal force with damping and regularised Coulomb friction
-between object points and the hand's boxes.
+surface is a set of points. Contact: penalty normal force with damping and spring-Coulomb friction
+between object points and the hand's boxes (the palm's sharp, the fingers' with rounded edges).
 """
 
 from __future__ import annotations
@@ -43,6 +43,31 @@ def box_penetration(p: wp.vec3, lo: wp.vec3, hi: wp.vec3, margin: float):
 
 
 @wp.func
+def rounded_box_penetration(p: wp.vec3, lo: wp.vec3, hi: wp.vec3, radius: float, margin: float):
+    """Like :func:`box_penetration` for the box with edges and corners rounded by ``radius`` (the box
+    shrunk by ``radius``, swept by a sphere of ``radius``): depth (< 0 outside) and outward normal."""
+    r = wp.vec3(radius, radius, radius)
+    ilo = lo + r
+    ihi = hi - r
+    c = wp.vec3(wp.clamp(p[0], ilo[0], ihi[0]), wp.clamp(p[1], ilo[1], ihi[1]), wp.clamp(p[2], ilo[2], ihi[2]))
+    d = p - c
+    dist = wp.length(d)
+    if dist > 1.0e-9:
+        return radius + margin - dist, d / dist
+    depth, n = box_penetration(p, ilo, ihi, 0.0)
+    return depth + radius + margin, n
+
+
+@wp.func
+def envelope(s: float, duration: float):
+    """Window of a shake phase at time ``s`` into it, and its time derivative: ``sin^2(pi s / duration)``,
+    zero with zero slope at both ends, so the hand starts and stops each phase without a jolt whatever the
+    frequency and duration."""
+    a = 3.141592653589793 * s / duration
+    return wp.sin(a) * wp.sin(a), (3.141592653589793 / duration) * wp.sin(2.0 * a)
+
+
+@wp.func
 def hand_pose(t: float, t_shake: float, t_rot: float, t_end: float, amp: float, freq: float, rot_amp: float, pivot: wp.vec3):
     """Hand rotation, translation, linear velocity (at the origin) and angular velocity at time t."""
     q = wp.quat_identity()
@@ -52,13 +77,17 @@ def hand_pose(t: float, t_shake: float, t_rot: float, t_end: float, amp: float, 
     om = TWO_PI * freq
     if t >= t_shake and t < t_rot:
         s = t - t_shake
-        x = wp.vec3(0.0, 0.0, amp * wp.sin(om * s))
-        v = wp.vec3(0.0, 0.0, amp * om * wp.cos(om * s))
+        e, de = envelope(s, t_rot - t_shake)
+        x = wp.vec3(0.0, 0.0, amp * wp.sin(om * s) * e)
+        v = wp.vec3(0.0, 0.0, amp * (om * wp.cos(om * s) * e + wp.sin(om * s) * de))
     if t >= t_rot:
         s = wp.min(t, t_end) - t_rot
-        theta = rot_amp * wp.sin(om * s)
+        e, de = envelope(s, t_end - t_rot)
+        theta = rot_amp * wp.sin(om * s) * e
         q = wp.quat_from_axis_angle(wp.vec3(1.0, 0.0, 0.0), theta)
-        w = wp.vec3(rot_amp * om * wp.cos(om * s), 0.0, 0.0)
+        w = wp.vec3(rot_amp * (om * wp.cos(om * s) * e + wp.sin(om * s) * de), 0.0, 0.0)
+        if t >= t_end:
+            w = wp.vec3(0.0, 0.0, 0.0)
         # rotation about the pivot: x = pivot - R pivot; velocity of the frame origin = w x (0 - pivot)
         x = pivot - wp.quat_rotate(q, pivot)
         v = wp.cross(w, -pivot)
@@ -97,6 +126,7 @@ def step(
     rot_amp: float,
     touch: float,
     margin: float,
+    edge_radius: float,
     # state
     x: wp.array(dtype=wp.vec3),
     q: wp.array(dtype=wp.quat),
@@ -170,7 +200,12 @@ def step(
                 lo = l_lo
                 hi = l_hi
                 fvel = -ds[1]
-            depth, nh = box_penetration(ph, lo, hi, touch)
+            depth = float(0.0)
+            nh = wp.vec3(0.0, 0.0, 0.0)
+            if b == 0:
+                depth, nh = box_penetration(ph, lo, hi, touch)
+            else:
+                depth, nh = rounded_box_penetration(ph, lo, hi, edge_radius, touch)
             if depth <= 0.0:
                 continue
             if b == 1:

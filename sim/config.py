@@ -24,9 +24,12 @@ class ShakeConfig:
         close_speed: finger speed of the velocity controller while closing (m/s, per finger).
         grip_acceleration: a finger stops when its contact force reaches ``mass * grip_acceleration``
             (N per kg); forces scale with the object's mass, so labels do not depend on units of mass.
-        shake_amplitude: amplitude of the translation along the approach axis (m).
+        shake_amplitude: peak amplitude of the translation along the approach axis (m): the hand follows
+            ``amplitude * sin(2 pi f s) * sin^2(pi s / shake_time)``, so it starts and ends each phase at
+            rest (no jolt, whatever the frequency).
         shake_frequency: frequency of both shake motions (Hz).
-        rotation_amplitude: amplitude of the rotation about the finger-joint axis (rad).
+        rotation_amplitude: peak amplitude of the rotation about the finger-joint axis (rad), with the
+            same window.
         contact_frequency: natural frequency of the penalty contact over a patch of ``contact_area``
             (rad/s): each surface point carries stiffness ``mass * contact_frequency**2 * a / contact_area``,
             ``a`` the surface area per point, so stiffness does not depend on the number of points.
@@ -39,6 +42,8 @@ class ShakeConfig:
             Panda fingertip is rounded and tapered, so the last millimetres of the box model hold nothing.
         finger_margin: collision thickness added to the fingers' inner faces (m), like a particle
             simulator's collision distance: an object that nearly fills the aperture starts in contact.
+        finger_edge_radius: the finger boxes' edges and corners are rounded by this radius (m), as the
+            real Panda fingers' are (their pads curve away over the last 1-2 mm at the sides and tip).
         touch_distance: a finger touches the object if an object point is within this distance of it (m).
         cloud_points: surface points sampled on the object (area-weighted).
         points: at most this many of them per grasp: those near the fingers and palm at the start.
@@ -61,6 +66,7 @@ class ShakeConfig:
     friction_stiffness_ratio: float = 0.5
     finger_tip_inset: float = 0.0
     finger_margin: float = 0.0
+    finger_edge_radius: float = 0.002
     touch_distance: float = 0.001
     cloud_points: int = 20000
     points: int = 768
@@ -69,7 +75,7 @@ class ShakeConfig:
 
     def __post_init__(self) -> None:
         for k, v in asdict(self).items():
-            if k in ("seed", "finger_tip_inset", "finger_margin"):
+            if k in ("seed", "finger_tip_inset", "finger_margin", "finger_edge_radius"):
                 continue
             if not (v > 0):
                 raise ValueError(f"ShakeConfig.{k} must be > 0, got {v}")

@@ -43,6 +43,14 @@ def _angle(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
     return 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))
 
 
+def _origin(x: np.ndarray, q: np.ndarray, com: np.ndarray) -> np.ndarray:
+    """Object frame origins ``(N, 3)`` from COM positions ``x`` ``(N, 3)`` and orientations ``q`` ``(N, 4)``
+    (x, y, z, w); a non-finite orientation counts as identity (its grasp is flagged non-finite anyway)."""
+    good = np.isfinite(q).all(axis=1) & (np.linalg.norm(q, axis=1) > 0)
+    q = np.where(good[:, None], q, [0.0, 0.0, 0.0, 1.0])
+    return x - Rotation.from_quat(q).apply(com)
+
+
 def _select_points(
     cloud: np.ndarray, T_g_o: np.ndarray, gripper: Gripper, config: ShakeConfig, area: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -157,6 +165,7 @@ def _run(
             float(config.rotation_amplitude),
             float(config.touch_distance),
             float(config.finger_margin),
+            float(config.finger_edge_radius),
             x, q, v, w, fingers, finger_force, step_index, anchors, closed_x, closed_q, touches, started, bad,
         ]
         launch = lambda: wp.launch(_kernels.step, dim=n, inputs=args)  # noqa: E731
@@ -178,6 +187,8 @@ def _run(
         tch = touches.numpy()
         non_finite = bad.numpy().astype(bool) | ~np.isfinite(xe).all(axis=1)
     held = (tch[:, 0] > 0) & (tch[:, 1] > 0) & ~non_finite
+    # linear motion of the object frame's origin (the pose ACRONYM stores), not of the centre of mass
+    x0, xc, xe = _origin(x0, q0, com), _origin(xc, qc, com), _origin(xe, qe, com)
     return {
         "object_in_gripper": held.astype(np.int64),
         "object_motion_during_closing_linear": np.linalg.norm(xc - x0, axis=1).astype(np.float64),

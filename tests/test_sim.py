@@ -54,6 +54,14 @@ def test_box_across_parallel_faces_holds_and_slips_without_friction():
     assert slick["object_motion_during_shaking_linear"][0] > 0.01  # left behind by the hand
 
 
+@pytest.mark.parametrize("freq", [2.5, 3.3])
+def test_shake_has_no_jolt_at_any_frequency(freq):
+    """Phases that end mid-cycle must not teleport or kick the hand: a firm grasp still holds still."""
+    out = shake(Body(CUBE), _grasp(0.01)[None], config=dataclasses.replace(CFG, shake_frequency=freq))
+    assert out["object_in_gripper"].tolist() == [1]
+    assert out["object_motion_during_shaking_linear"][0] < 0.005
+
+
 def test_closing_on_air_fails_fully_closed():
     far = _grasp(0.0)
     far[:3, 3] += [0.5, 0, 0]
