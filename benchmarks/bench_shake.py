@@ -16,9 +16,27 @@ import numpy as np
 from scipy.stats import spearmanr
 
 from _common import MUG_H5, need_acronym
-from labels import load_grasps
+from labels import load_grasps, panda
+from labels.antipodal import sample_surface
 from scenegen import load_asset
 from sim import ShakeConfig, shake
+
+
+def span_across_fingers(mesh, T: np.ndarray, gripper) -> np.ndarray:
+    """``(N,)`` the object's extent along the closing axis inside the region the finger pads sweep (m)."""
+    pts, _ = sample_surface(mesh, 20000, np.random.default_rng(0))
+    half_w = gripper.finger_size[1] / 2
+    out = np.zeros(len(T))
+    for i, Ti in enumerate(np.linalg.inv(T)):
+        p = pts @ Ti[:3, :3].T + Ti[:3, 3]
+        m = (np.abs(p[:, 1]) < half_w) & (p[:, 2] > gripper.finger_z[0]) & (p[:, 2] < gripper.finger_z[1]) & (np.abs(p[:, 0]) < gripper.max_aperture / 2)
+        out[i] = np.ptp(p[m, 0]) if m.any() else 0.0
+    return out
+
+
+def _pr(ours: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
+    tp, fp, fn = int((ours & ref).sum()), int((ours & ~ref).sum()), int((~ours & ref).sum())
+    return tp / max(tp + fp, 1), tp / max(tp + fn, 1)
 
 
 def main() -> None:
@@ -39,8 +57,7 @@ def main() -> None:
     q = shake(mug, T, config=config, device=args.device, workers=args.workers)
     dt = time.perf_counter() - t0
     ours = q["object_in_gripper"] > 0
-    tp, fp, fn = int((ours & ref).sum()), int((ours & ~ref).sum()), int((~ours & ref).sum())
-    precision, recall = tp / max(tp + fp, 1), tp / max(tp + fn, 1)
+    precision, recall = _pr(ours, ref)
     print(f"shake simulator vs FleX, ACRONYM Mug, {len(T)} grasps, device {args.device}")
     print(f"accuracy {np.mean(ours == ref):.3f}  precision {precision:.3f}  recall {recall:.3f}  F1 {2 * precision * recall / max(precision + recall, 1e-9):.3f}")
     print(f"success rate: ours {ours.mean():.3f}, FleX {ref.mean():.3f}; started in collision {q['started_in_collision'].mean():.3f}; non-finite {int(q['non_finite'].sum())}")
@@ -48,6 +65,11 @@ def main() -> None:
               "object_motion_during_shaking_linear", "object_motion_during_shaking_angular"):
         rho = spearmanr(q[k], flex[k][: args.num]).statistic
         print(f"spearman {k}: {rho:.3f}")
+    # where the two disagree: grasps across an object that nearly fills the aperture
+    full = span_across_fingers(mug.mesh, T, panda()) >= 0.92 * panda().max_aperture
+    p_rest, r_rest = _pr(ours[~full], ref[~full])
+    print(f"object spans >= 92% of the aperture: {int(full.sum())} grasps, success FleX {ref[full].mean():.3f} ours {ours[full].mean():.3f}, agreement {np.mean(ours[full] == ref[full]):.3f}")
+    print(f"the other {int((~full).sum())} grasps: precision {p_rest:.3f}  recall {r_rest:.3f}  accuracy {np.mean(ours[~full] == ref[~full]):.3f}")
     print(f"speed: {len(T) / dt:.1f} grasps/s ({dt:.1f} s)")
 
 
