@@ -162,6 +162,8 @@ class MeshCollider:
         poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
         if len(poses) != len(meshes):
             raise ValueError(f"{len(meshes)} meshes but {len(poses)} poses")
+        if not np.isfinite(poses).all():
+            raise ValueError(f"mesh poses {np.flatnonzero(~np.isfinite(poses).all(axis=(1, 2))).tolist()} are not finite")
         self.poses = poses
         self._meshes = list(meshes)
         self._bvhs = None if bvhs is None else list(bvhs)
@@ -224,6 +226,9 @@ class MeshCollider:
         exclude = np.full(n, -1, dtype=np.int64) if exclude is None else np.asarray(exclude, dtype=np.int64).reshape(n)
         if n == 0 or len(self) == 0:
             return np.zeros((n, len(self)), dtype=bool)
+        bad = ~np.isfinite(T_world_gripper).all(axis=(1, 2))
+        if bad.any():
+            raise ValueError(f"{int(bad.sum())} gripper poses are not finite (first: index {int(np.flatnonzero(bad)[0])})")
         if self._warp is None:
             self._warp = _WarpGeometry(self._meshes, self.poses)
         status = self._warp.status(boxes, T_world_gripper, exclude, stop_at_first)

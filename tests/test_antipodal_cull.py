@@ -147,3 +147,13 @@ def test_touching_faces_go_to_fcl():
     ref = _fcl_triples([box], [np.eye(4)], T, boxes[1:2])[:, 0]
     np.testing.assert_array_equal(got, ref)
     assert got[1] == False and got[2] == True  # noqa: E712
+
+
+def test_non_finite_poses_are_refused():
+    box = demo_asset("box").mesh
+    T = np.tile(np.eye(4), (3, 1, 1))
+    T[2, 0, 3] = np.nan
+    with pytest.raises(ValueError, match="1 gripper poses are not finite .first: index 2"):
+        MeshCollider([box], [np.eye(4)]).in_collision(panda().collision_boxes(), T)
+    with pytest.raises(ValueError, match=r"mesh poses \[0\] are not finite"):
+        MeshCollider([box], [T[2]])
