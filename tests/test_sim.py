@@ -97,3 +97,22 @@ def test_cuda_matches_cpu_when_present(mug_asset):
     a = shake(mug_asset, T, config=CFG)
     b = shake(mug_asset, T, config=CFG, device="cuda")
     assert (a["object_in_gripper"] == b["object_in_gripper"]).mean() > 0.9
+
+
+@pytest.mark.parametrize("module", ["sim._kernels", "labels._box_mesh_kernels"])
+def test_kernels_compile_for_cuda(module, tmp_path):
+    """The CUDA code of our Warp kernels compiles (sm_90 PTX through NVRTC; no GPU needed)."""
+    import importlib
+
+    import warp as wp
+
+    wp.config.log_level = max(wp.config.log_level, wp.LOG_ERROR)
+    wp.init()
+    try:
+        out = wp.compile_aot_module(importlib.import_module(module), arch=90, module_dir=str(tmp_path), use_ptx=True)
+    except Exception as e:  # pragma: no cover - depends on the Warp build
+        if "nvrtc" in str(e).lower():
+            pytest.skip(f"this Warp build cannot compile CUDA code here: {e}")
+        raise
+    ptx = [p for p in out if str(p).endswith(".ptx")]
+    assert ptx and ".entry" in ptx[0].read_text()
