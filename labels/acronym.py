@@ -27,6 +27,7 @@ import numpy as np
 
 from labels.atomic import atomic_output
 from labels.grasps import GraspSet, check_rigid
+from labels.h5read import open_h5
 
 __all__ = ["GraspFileError", "ObjectInfo", "GraspFile", "read_grasp_file", "write_grasp_file", "load_grasps"]
 
@@ -129,13 +130,7 @@ def read_grasp_file(path: str | os.PathLike[str]) -> GraspFile:
             NaN, non-rigid transforms, or a newer format version. The message names file and dataset.
     """
     path = Path(path)
-    if not path.is_file():
-        raise GraspFileError(f"{path}: no such file")
-    try:
-        f = h5py.File(path, "r")
-    except OSError as e:
-        raise GraspFileError(f"{path}: not a readable HDF5 file ({e.__class__.__name__}: {e})") from None
-    with f:
+    with open_h5(path, GraspFileError) as f:
         version = int(f.attrs.get("scenegen_format_version", 0))
         if version > FORMAT_VERSION:
             raise GraspFileError(f"{path}: format version {version} is newer than this reader ({FORMAT_VERSION})")

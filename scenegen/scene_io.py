@@ -28,6 +28,7 @@ import trimesh
 from shapely.geometry import Polygon
 
 from labels import atomic_output, check_rigid
+from labels.h5read import open_h5
 from scenegen.assets import ObjectAsset
 from scenegen.errors import SceneFileError
 from scenegen.placement import PlacementFailure
@@ -114,13 +115,7 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
             shapes, non-rigid poses.
     """
     path = Path(path)
-    if not path.is_file():
-        raise SceneFileError(f"{path}: no such file")
-    try:
-        f = h5py.File(path, "r")
-    except OSError as e:
-        raise SceneFileError(f"{path}: not a readable HDF5 file ({e})") from None
-    with f:
+    with open_h5(path, SceneFileError) as f:
         if f.attrs.get("format") != FORMAT:
             raise SceneFileError(f"{path}: not a scenegen scene file (no format attribute {FORMAT!r})")
         version = int(f.attrs.get("format_version", 0))

@@ -116,17 +116,14 @@ def _from_grasp_file(path: Path, mesh_root: str | os.PathLike[str] | None) -> Vi
 
 def content_from_path(path: str | os.PathLike[str], *, mesh_root: str | None = None) -> ViewContent:
     """Read a scene ``.h5``, an ACRONYM grasp ``.h5`` or a bare mesh into :class:`ViewContent`."""
-    import h5py
+    from labels.h5read import open_h5
 
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"{path}: no such file")
     if path.suffix.lower() == ".h5":
-        try:
-            with h5py.File(path, "r") as f:
-                is_scene = f.attrs.get("format") == "scenegen-scene"
-        except OSError as e:
-            raise ValueError(f"{path}: not a readable HDF5 file ({e})") from None
+        with open_h5(path, ValueError) as f:
+            is_scene = f.attrs.get("format") == "scenegen-scene"
         return _from_scene(path) if is_scene else _from_grasp_file(path, mesh_root)
     from scenegen.assets import load_mesh
 
