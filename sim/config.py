@@ -42,8 +42,9 @@ class ShakeConfig:
             Panda fingertip is rounded and tapered, so the last millimetres of the box model hold nothing.
         finger_margin: collision thickness added to the fingers' inner faces (m), like a particle
             simulator's collision distance: an object that nearly fills the aperture starts in contact.
-        finger_edge_radius: the finger boxes' edges and corners are rounded by this radius (m), as the
-            real Panda fingers' are (their pads curve away over the last 1-2 mm at the sides and tip).
+        finger_edge_radius: the finger boxes' edges and corners are rounded by this radius (m). With
+            2 mm the flat part of the Panda box finger is +-8.6 mm wide, as the real finger's pad is
+            (flat to +-8.5-9 mm near the tip, then it drops away; ACRONYM's collision mesh).
         touch_distance: a finger touches the object if an object point is within this distance of it (m).
         cloud_points: surface points sampled on the object (area-weighted).
         points: at most this many of them per grasp: those near the fingers and palm at the start.
