@@ -115,7 +115,7 @@ def boxes_vs_meshes(
     """Per grasp n, ``status[n, b, m]``: OVERLAP if box b touches mesh m, UNDECIDED if within eps, else 0.
 
     Shapes: ``T_world_gripper`` (N,), ``exclude`` (N,) (mesh index to skip, -1 none), boxes (B,) in the
-    gripper frame, meshes (M,) with ``root[m]`` the root node of mesh m's tree. Nodes: bounds, and either
+    gripper frame, meshes (M,) with ``root[m]`` the root node of mesh m's tree (-1: no faces). Nodes: bounds, and either
     ``node_count = 0`` with children ``node_first`` and ``node_first + 1``, or a leaf of ``node_count``
     faces from ``node_first`` (``faces`` index ``verts`` globally). With ``stop_at_first`` a grasp stops at
     its first overlap.
@@ -123,7 +123,7 @@ def boxes_vs_meshes(
     n = wp.tid()
     Tg = T_world_gripper[n]
     for m in range(root.shape[0]):
-        if exclude[n] == m:
+        if exclude[n] == m or root[m] < 0:
             continue
         T = T_mesh_world[m] * Tg
         R = wp.mat33d(T[0, 0], T[0, 1], T[0, 2], T[1, 0], T[1, 1], T[1, 2], T[2, 0], T[2, 1], T[2, 2])

@@ -41,7 +41,9 @@ def triangle_tree(mesh: trimesh.Trimesh, *, leaf_size: int = 8) -> tuple[np.ndar
         Node 0 is the root. An inner node has ``count == 0`` and children ``first``, ``first + 1``; a leaf
         holds faces ``order[first:first + count]``. Every triangle lies inside each node on its path.
     """
-    tris = np.asarray(mesh.triangles, dtype=np.float64)
+    tris = np.asarray(mesh.triangles, dtype=np.float64).reshape(-1, 3, 3)
+    if len(tris) == 0:
+        raise ValueError("triangle_tree: the mesh has no faces")
     t_lo, t_hi = tris.min(axis=1), tris.max(axis=1)
     centroids = tris.mean(axis=1)
     bounds, first, count, order = [None], [0], [0], []
@@ -87,6 +89,9 @@ class _WarpGeometry:
         root_of = []
         for mesh in meshes:
             key = id(mesh)
+            if len(mesh.faces) == 0:  # touches nothing
+                root_of.append(-1)
+                continue
             if key not in unique:
                 unique[key] = len(roots)
                 v = np.asarray(mesh.vertices, dtype=np.float64)
@@ -103,6 +108,9 @@ class _WarpGeometry:
                 n_faces += len(f)
                 n_nodes += len(bounds)
             root_of.append(roots[unique[key]])
+        if not roots:  # no mesh has faces: one dummy node that no query reaches
+            lo, hi, first, count = [np.zeros((1, 3))], [np.zeros((1, 3))], [np.zeros(1, np.int32)], [np.zeros(1, np.int32)]
+            verts, faces = [np.zeros((1, 3))], [np.zeros((1, 3), np.int32)]
         cpu = "cpu"
         self.root = wp.array(np.asarray(root_of, dtype=np.int32), dtype=wp.int32, device=cpu)
         self.node_lo = wp.array(np.concatenate(lo), dtype=wp.vec3d, device=cpu)

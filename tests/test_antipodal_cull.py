@@ -157,3 +157,11 @@ def test_non_finite_poses_are_refused():
         MeshCollider([box], [np.eye(4)]).in_collision(panda().collision_boxes(), T)
     with pytest.raises(ValueError, match=r"mesh poses \[0\] are not finite"):
         MeshCollider([box], [T[2]])
+
+
+def test_a_mesh_without_faces_touches_nothing():
+    box = demo_asset("box").mesh
+    T = np.eye(4)[None]
+    got = MeshCollider([trimesh.Trimesh(), box], [np.eye(4), np.eye(4)]).collide_boxes(panda().collision_boxes(), T)
+    assert got.tolist() == [[False, True]]
+    assert not MeshCollider([trimesh.Trimesh()], [np.eye(4)]).in_collision(panda().collision_boxes(), T).any()
