@@ -69,6 +69,16 @@ def main() -> None:
     full = span_across_fingers(mug.mesh, T, panda()) >= 0.92 * panda().max_aperture
     p_rest, r_rest = _pr(ours[~full], ref[~full])
     print(f"object spans >= 92% of the aperture: {int(full.sum())} grasps, success FleX {ref[full].mean():.3f} ours {ours[full].mean():.3f}, agreement {np.mean(ours[full] == ref[full]):.3f}")
+    # among those, by how far the mug's axis (object z through its centre of mass) passes from the grasp centre
+    T_g_o = np.linalg.inv(T)
+    axis, d = T_g_o[:, :3, 2], T_g_o[:, :3, :3] @ mug.com + T_g_o[:, :3, 3] - [0.0, 0.0, panda().tcp_depth]
+    offset = np.linalg.norm(d - np.sum(d * axis, axis=1)[:, None] * axis, axis=1)
+    rows = []
+    for lo, hi in [(0, 3), (3, 6), (6, 9), (9, 12), (12, 1000)]:
+        m = full & (offset >= lo / 1000) & (offset < hi / 1000)
+        if m.any():
+            rows.append(f"{lo}-{hi if hi < 1000 else ''} mm: n {int(m.sum())} FleX {ref[m].mean():.2f} ours {ours[m].mean():.2f}")
+    print("  by axis offset: " + "; ".join(rows))
     print(f"the other {int((~full).sum())} grasps: precision {p_rest:.3f}  recall {r_rest:.3f}  accuracy {np.mean(ours[~full] == ref[~full]):.3f}")
     print(f"speed: {len(T) / dt:.1f} grasps/s ({dt:.1f} s)")
 

@@ -86,8 +86,6 @@ def hand_pose(t: float, t_shake: float, t_rot: float, t_end: float, amp: float, 
         theta = rot_amp * wp.sin(om * s) * e
         q = wp.quat_from_axis_angle(wp.vec3(1.0, 0.0, 0.0), theta)
         w = wp.vec3(rot_amp * (om * wp.cos(om * s) * e + wp.sin(om * s) * de), 0.0, 0.0)
-        if t >= t_end:
-            w = wp.vec3(0.0, 0.0, 0.0)
         # rotation about the pivot: x = pivot - R pivot; velocity of the frame origin = w x (0 - pivot)
         x = pivot - wp.quat_rotate(q, pivot)
         v = wp.cross(w, -pivot)

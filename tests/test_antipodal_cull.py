@@ -125,11 +125,12 @@ def test_collide_boxes_equals_fcl_on_random_poses(mug_asset):
     T[:, :3, :3] = Rotation.random(n, random_state=rng).as_matrix()
     T[:, :3, 3] = rng.uniform([-0.15, -0.15, -0.15], [0.27, 0.15, 0.2], size=(n, 3))
     boxes = panda().collision_boxes()
-    got = MeshCollider(meshes, poses).collide_boxes(boxes, T)
+    collider = MeshCollider(meshes, poses)
+    got = collider.collide_boxes(boxes, T)
     ref = _fcl_triples(meshes, poses, T, boxes)
     np.testing.assert_array_equal(got, ref)
     assert 0.1 < got.mean() < 0.9
-    np.testing.assert_array_equal(MeshCollider(meshes, poses).in_collision(boxes, T), ref.any(axis=1))
+    np.testing.assert_array_equal(collider.in_collision(boxes, T), ref.any(axis=1))
 
 
 def test_touching_faces_go_to_fcl():
