@@ -337,7 +337,7 @@ def _label(asset, grasp_file, path: Path, *, relabel: bool, device: str, workers
     from tqdm import tqdm
 
     from labels import write_grasp_file
-    from sim import QUALITY_KEYS, SOURCE, shake
+    from sim import QUALITY_KEYS, SOURCE, agreement, shake
 
     g = grasp_file.grasps
     n = len(g)
@@ -360,6 +360,10 @@ def _label(asset, grasp_file, path: Path, *, relabel: bool, device: str, workers
             bar.update(len(idx))
     ok = np.asarray(q["object_in_gripper"]) > 0
     print(f"labelled {len(todo)} grasps of {path} in {time.perf_counter() - t0:.1f} s: {ok.mean():.3f} succeed (source {SOURCE!r})")
+    for other, metrics in g.qualities.items():  # e.g. ACRONYM's FleX labels: how far to trust ours here
+        if other != SOURCE and "object_in_gripper" in metrics:
+            a = agreement(q["object_in_gripper"], metrics["object_in_gripper"])
+            print(f"against {other!r} (success = positive) on {a.summary()}")
     return 0
 
 

@@ -3,7 +3,8 @@
 Warp loads only when :func:`shake` runs. Imports ``labels`` only.
 """
 
+from sim.agreement import Agreement, agreement
 from sim.config import ShakeConfig
 from sim.shake import QUALITY_KEYS, SOURCE, shake
 
-__all__ = ["ShakeConfig", "shake", "SOURCE", "QUALITY_KEYS"]
+__all__ = ["ShakeConfig", "shake", "SOURCE", "QUALITY_KEYS", "Agreement", "agreement"]

@@ -99,3 +99,22 @@ def test_label_grasps_bad_file(tmp_path):
     bad.write_bytes(b"nope")
     r = run("label-grasps", str(bad))
     assert r.returncode == 2 and "bad.h5: not a readable HDF5" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_label_grasps_reports_agreement_with_flex(tmp_path, mug_h5):
+    """On real ACRONYM grasps that carry FleX labels, label-grasps says how ours agree with them."""
+    import dataclasses
+
+    from labels import read_grasp_file, write_grasp_file
+    from sim import agreement
+
+    gf = read_grasp_file(mug_h5)
+    small = dataclasses.replace(gf, grasps=gf.grasps.subset(np.arange(0, 2000, 100)))  # 20 grasps
+    path = tmp_path / "grasps" / "mug20.h5"
+    write_grasp_file(path, small)
+    r = run("label-grasps", str(path), "--mesh-root", str(mug_h5.parents[1]), "--workers", "1")
+    assert r.returncode == 0, r.stderr
+    q = read_grasp_file(path).grasps.qualities
+    a = agreement(q["warp"]["object_in_gripper"], q["flex"]["object_in_gripper"])
+    assert a.n == 20
+    assert f"against 'flex' (success = positive) on {a.summary()}" in r.stdout

@@ -78,11 +78,16 @@ def test_viewer_shows_grasps_and_filters_by_label(scene_path, browser):
 
         arr = np.asarray(Image.open(io.BytesIO(shot)).convert("L"))
         assert arr.std() > 10  # not blank
-        assert _count(shot, "success") > 30 and _count(shot, "failure") > 30
-        page.get_by_text("failure", exact=True).click()
-        t0 = time.time()
-        while v.label_boxes["failure"].value and time.time() - t0 < 20:
-            time.sleep(0.2)
+        assert _count(shot, "success") > 30 and _count(shot, "failure") > 30, (_count(shot, "success"), _count(shot, "failure"))
+        # click the checkbox's label; a click that lands before the panel has settled is lost, so click
+        # again (only while the server still sees the box ticked, so a click is never undone)
+        for _ in range(3):
+            page.get_by_text("failure", exact=True).click()
+            t0 = time.time()
+            while v.label_boxes["failure"].value and time.time() - t0 < 10:
+                time.sleep(0.2)
+            if not v.label_boxes["failure"].value:
+                break
         assert v.label_boxes["failure"].value is False  # the server saw the click
         assert not any(label == "failure" for _, label in v._grasp_nodes)
         shot = _wait_for(page, lambda s: _count(s, "failure") < 5, timeout=30)
