@@ -180,10 +180,15 @@ def step(
     r_hi = wp.vec3(s[0] + th, hw_y, finger_z[1])
     l_lo = wp.vec3(-s[1] - th, -hw_y, finger_z[0])
     l_hi = wp.vec3(-s[1] + margin, hw_y, finger_z[1])
+    # object frame -> world and -> hand frame as matrices: two matrix-vector products per point
+    rot = wp.quat_to_matrix(qe)
+    to_hand = wp.quat_to_matrix(hq_inv) * rot
+    to_hand_origin = wp.quat_rotate(hq_inv, xe - hx)
     for j in range(env_counts[e]):
-        r = wp.quat_rotate(qe, points[env_points[e, j]])
+        bj = points[env_points[e, j]]
+        r = rot * bj
         p = xe + r
-        ph = wp.quat_rotate(hq_inv, p - hx)  # point in the hand frame
+        ph = to_hand * bj + to_hand_origin  # point in the hand frame
         u = anchors[e, j]  # the point's static-friction spring extension (world frame)
         in_contact = int(0)
         for b in range(3):
@@ -198,6 +203,12 @@ def step(
                 lo = l_lo
                 hi = l_hi
                 fvel = -ds[1]
+            # cheap rejection: a point outside the box grown by the touch distance touches nothing
+            # (the rounded finger lies inside its box), so skip the distance computation
+            if ph[0] < lo[0] - touch or ph[0] > hi[0] + touch:
+                continue
+            if ph[1] < lo[1] - touch or ph[1] > hi[1] + touch or ph[2] < lo[2] - touch or ph[2] > hi[2] + touch:
+                continue
             depth = float(0.0)
             nh = wp.vec3(0.0, 0.0, 0.0)
             if b == 0:
@@ -239,9 +250,10 @@ def step(
                 fr = fr + fn * wp.abs(nh[0])
             if b == 2:
                 fl = fl + fn * wp.abs(nh[0])
-        if in_contact == 0:
-            u = wp.vec3(0.0, 0.0, 0.0)
-        anchors[e, j] = u
+        if in_contact != 0:
+            anchors[e, j] = u
+        elif u[0] != 0.0 or u[1] != 0.0 or u[2] != 0.0:
+            anchors[e, j] = wp.vec3(0.0, 0.0, 0.0)  # contact lost: the spring relaxes
 
     if k == 0 and collided != 0:
         started_in_collision[e] = 1
