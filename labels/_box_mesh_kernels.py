@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})  # no gradients needed: compiles faster
+
 SEPARATED = 0
 OVERLAP = 1
 UNDECIDED = 2

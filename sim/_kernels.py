@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})  # no gradients needed: compiles faster
+
 TWO_PI = 6.283185307179586
 
 
