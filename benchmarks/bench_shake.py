@@ -21,9 +21,10 @@ import numpy as np
 from scipy.stats import spearmanr
 
 from _common import MUG_H5, need_acronym
-from labels import load_grasps, panda
+from labels import GraspFileError, load_grasps, panda
 from labels.antipodal import sample_surface
 from scenegen import load_asset
+from scenegen.errors import MeshError
 from sim import ShakeConfig, agreement, shake
 
 
@@ -93,7 +94,10 @@ def main() -> None:
     if not args.files:
         need_acronym()
     files = args.files or [MUG_H5]
-    pooled = [report(f, args.mesh_root, args) for f in files]
+    try:
+        pooled = [report(f, args.mesh_root, args) for f in files]
+    except (GraspFileError, MeshError) as e:
+        sys.exit(f"bench_shake: {e}")
     if len(files) > 1:
         ours, ref = (np.concatenate(x) for x in zip(*pooled))
         print(f"all {len(files)} files: {agreement(ours.astype(int), ref.astype(int)).summary()}")
