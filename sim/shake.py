@@ -110,20 +110,20 @@ def _run(
         points = wp.array(body_pts, dtype=wp.vec3)
         env_points_wp = wp.array(env_points, dtype=int)
         env_counts_wp = wp.array(env_counts, dtype=int)
-        x = wp.array(x0, dtype=wp.vec3)
-        q = wp.array(q0, dtype=wp.quat)
-        v = wp.zeros(n, dtype=wp.vec3)
-        w = wp.zeros(n, dtype=wp.vec3)
         half = gripper.max_aperture / 2
-        fingers = wp.array(np.full((n, 2), half, np.float32), dtype=wp.vec2)
-        finger_force = wp.zeros(n, dtype=wp.vec2)
-        step_index = wp.zeros(n, dtype=int)
-        anchors = wp.zeros(env_points.shape, dtype=wp.vec3)
-        closed_x = wp.array(x0, dtype=wp.vec3)
-        closed_q = wp.array(q0, dtype=wp.quat)
-        touches = wp.zeros(n, dtype=wp.vec2)
-        started = wp.zeros(n, dtype=int)
-        bad = wp.zeros(n, dtype=int)
+        # the state's initial values, in one place: the arrays are made from them and reset to them
+        f3, f2 = np.zeros((n, 3), np.float32), np.zeros((n, 2), np.float32)
+        initial = {
+            "x": (x0, wp.vec3), "q": (q0, wp.quat), "v": (f3, wp.vec3), "w": (f3, wp.vec3),
+            "fingers": (np.full((n, 2), half, np.float32), wp.vec2), "finger_force": (f2, wp.vec2),
+            "step_index": (np.zeros(n, np.int32), int),
+            "anchors": (np.zeros((*env_points.shape, 3), np.float32), wp.vec3),
+            "closed_x": (x0, wp.vec3), "closed_q": (q0, wp.quat), "touches": (f2, wp.vec2),
+            "started": (np.zeros(n, np.int32), int), "bad": (np.zeros(n, np.int32), int),
+        }
+        st = {k: wp.array(a, dtype=d) for k, (a, d) in initial.items()}
+        x, q, v, w, fingers, finger_force, step_index, anchors = (st[k] for k in ("x", "q", "v", "w", "fingers", "finger_force", "step_index", "anchors"))
+        closed_x, closed_q, touches, started, bad = (st[k] for k in ("closed_x", "closed_q", "touches", "started", "bad"))
         dt = config.dt
         n_close = int(round(config.close_time(gripper.max_aperture) / dt))
         n_shake = n_close + int(round(config.settle_time / dt))
@@ -169,11 +169,12 @@ def _run(
             x, q, v, w, fingers, finger_force, step_index, anchors, closed_x, closed_q, touches, started, bad,
         ]
         launch = lambda: wp.launch(_kernels.step, dim=n, inputs=args)  # noqa: E731
+        # one step to compile and load the kernel (a CUDA graph cannot capture module loading), then back
+        # to the initial state; CPU runs take the same path, so the reset is exercised by every test
+        launch()
+        for k, (a, _) in initial.items():
+            st[k].assign(a)
         if wp.get_device().is_cuda:
-            launch()  # compile and load before capture
-            step_index.zero_()
-            x.assign(x0), q.assign(q0), v.zero_(), w.zero_(), fingers.assign(np.full((n, 2), half, np.float32))
-            finger_force.zero_(), touches.zero_(), started.zero_(), bad.zero_(), anchors.zero_()
             with wp.ScopedCapture() as capture:
                 for _ in range(n_end):
                     launch()
