@@ -418,7 +418,10 @@ def main(argv: list[str] | None = None) -> int:
         print("scenegen: interrupted", file=sys.stderr)
         return 130
     except (ValueError, OSError, KeyError, RuntimeError) as e:
-        msg = str(e).strip("'\"") or e.__class__.__name__
+        msg = str(e)
+        if isinstance(e, KeyError):  # str(KeyError("x")) is "'x'"
+            msg = msg.strip("'\"")
+        msg = msg or e.__class__.__name__
         print(f"scenegen: error: {msg}", file=sys.stderr)
         return 2
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
@@ -201,6 +202,22 @@ def _run(
     }
 
 
+def _check_device(device: str) -> None:
+    """Raise a clear ValueError for a device name Warp cannot run here, before any work starts."""
+    if not re.fullmatch(r"cpu|cuda(:\d+)?", device):
+        raise ValueError(f"device must be 'cpu', 'cuda' or 'cuda:N', got {device!r}")
+    if device.startswith("cuda"):
+        import warp as wp
+
+        wp.config.log_level = max(wp.config.log_level, wp.LOG_ERROR)
+        wp.init()
+        count = wp.get_cuda_device_count()
+        index = int(device.partition(":")[2] or 0)
+        if index >= count:
+            found = f"{count} CUDA device(s)" if count else "no CUDA device (no driver or GPU)"
+            raise ValueError(f"device {device!r}: Warp finds {found} on this machine; use device 'cpu'")
+
+
 def shake(
     asset,
     grasps: GraspSet | np.ndarray,
@@ -230,6 +247,7 @@ def shake(
         hand during closing and shaking, linear (m) and angular (rad), ``started_in_collision`` and
         ``non_finite`` (int64 flags; a non-finite grasp is a failure with infinite shaking motion).
     """
+    _check_device(device)
     T = grasps.transforms if isinstance(grasps, GraspSet) else np.asarray(grasps, dtype=np.float64).reshape(-1, 4, 4)
     gripper = gripper or panda()
     n = len(T)

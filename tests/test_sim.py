@@ -116,3 +116,17 @@ def test_kernels_compile_for_cuda(module, tmp_path):
         raise
     ptx = [p for p in out if str(p).endswith(".ptx")]
     assert ptx and ".entry" in ptx[0].read_text()
+
+
+def test_bad_device_is_a_clear_error():
+    T = _grasp(0.01)[None]
+    with pytest.raises(ValueError, match="device must be 'cpu', 'cuda' or 'cuda:N', got 'gpu'"):
+        shake(Body(CUBE), T, config=CFG, device="gpu")
+    import warp as wp
+
+    wp.init()
+    if wp.get_cuda_device_count() == 0:  # this machine: the CUDA request is refused up front, naming why
+        with pytest.raises(ValueError, match="device 'cuda': Warp finds no CUDA device"):
+            shake(Body(CUBE), T, config=CFG, device="cuda")
+    with pytest.raises(ValueError, match="device 'cuda:7'"):
+        shake(Body(CUBE), T, config=CFG, device="cuda:7")
