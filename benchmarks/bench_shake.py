@@ -13,6 +13,7 @@ FleX labels) it reports each and all of them pooled, so the defaults can be chec
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -80,6 +81,18 @@ def report(path, mesh_root, args) -> tuple[np.ndarray, np.ndarray]:
         print("  by offset of the object's z axis: " + "; ".join(rows))
     print(f"the other {rest.n} grasps: precision {rest.precision:.3f}  recall {rest.recall:.3f}  accuracy {rest.accuracy:.3f}")
     print(f"speed: {len(T) / dt:.1f} grasps/s ({dt:.1f} s)")
+    if args.reference:
+        # the same kernels scanning every point at every step (no skipping of far points), on a subset
+        m = min(args.reference, len(T))
+        slow_cfg = dataclasses.replace(config, skip_distance=1e-9)
+        t0 = time.perf_counter()
+        slow = shake(obj, T[:m], config=slow_cfg, device=args.device, workers=args.workers)
+        t_slow = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        fast = shake(obj, T[:m], config=config, device=args.device, workers=args.workers)
+        t_fast = time.perf_counter() - t0
+        same = all(np.array_equal(slow[k], fast[k]) for k in slow)
+        print(f"reference, every point every step, {m} grasps: {m / t_slow:.1f} grasps/s vs {m / t_fast:.1f}: {t_slow / t_fast:.1f}x; identical results: {same}")
     return ours, ref
 
 
@@ -90,6 +103,7 @@ def main() -> None:
     p.add_argument("--device", default="cpu")
     p.add_argument("--num", type=int, default=2000, help="grasps per file")
     p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--reference", type=int, default=200, help="grasps for the no-skipping reference run (0: none)")
     args = p.parse_args()
     if not args.files:
         need_acronym()

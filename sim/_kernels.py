@@ -94,6 +94,17 @@ def hand_pose(t: float, t_shake: float, t_rot: float, t_end: float, amp: float, 
     return q, x, v, w
 
 
+@wp.func
+def _inside_grown(p: wp.vec3, lo: wp.vec3, hi: wp.vec3, grow: float):
+    return p[0] >= lo[0] - grow and p[0] <= hi[0] + grow and p[1] >= lo[1] - grow and p[1] <= hi[1] + grow and p[2] >= lo[2] - grow and p[2] <= hi[2] + grow
+
+
+@wp.func
+def _near_any(p: wp.vec3, a_lo: wp.vec3, a_hi: wp.vec3, b_lo: wp.vec3, b_hi: wp.vec3, c_lo: wp.vec3, c_hi: wp.vec3, grow: float):
+    """Whether ``p`` lies in any of the three boxes grown by ``grow``."""
+    return _inside_grown(p, a_lo, a_hi, grow) or _inside_grown(p, b_lo, b_hi, grow) or _inside_grown(p, c_lo, c_hi, grow)
+
+
 @wp.kernel
 def step(
     points: wp.array(dtype=wp.vec3),
@@ -127,6 +138,8 @@ def step(
     touch: float,
     margin: float,
     edge_radius: float,
+    skip: float,
+    body_radius: wp.array(dtype=float),
     # state
     x: wp.array(dtype=wp.vec3),
     q: wp.array(dtype=wp.quat),
@@ -136,6 +149,11 @@ def step(
     finger_force: wp.array(dtype=wp.vec2),
     step_index: wp.array(dtype=int),
     anchors: wp.array2d(dtype=wp.vec3),
+    near: wp.array2d(dtype=int),
+    near_count: wp.array(dtype=int),
+    scan_x: wp.array(dtype=wp.vec3),
+    scan_q: wp.array(dtype=wp.quat),
+    scan_s: wp.array(dtype=wp.vec2),
     # records
     pose_closed_x: wp.array(dtype=wp.vec3),
     pose_closed_q: wp.array(dtype=wp.quat),
@@ -186,11 +204,36 @@ def step(
     rot = wp.quat_to_matrix(qe)
     to_hand = wp.quat_to_matrix(hq_inv) * rot
     to_hand_origin = wp.quat_rotate(hq_inv, xe - hx)
-    for j in range(env_counts[e]):
+    # Skipping far points (exact): a full scan lists the points within `skip` of the hand's boxes (grown by
+    # the touch distance); until the object has moved `skip` relative to the hand (a bound: COM travel +
+    # rotation angle * the farthest point's radius + finger travel), only the listed points can touch.
+    qh = hq_inv * qe
+    full = int(1)
+    nc = near_count[e]
+    if nc >= 0:
+        dq = qh * wp.quat_inverse(scan_q[e])
+        ang = 2.0 * wp.asin(wp.min(wp.length(wp.vec3(dq[0], dq[1], dq[2])), 1.0))
+        s_scan = scan_s[e]
+        travel = wp.max(wp.abs(s[0] - s_scan[0]), wp.abs(s[1] - s_scan[1]))
+        bound = wp.length(to_hand_origin - scan_x[e]) + ang * body_radius[e] + travel
+        if bound < skip - 1.0e-5:
+            full = 0
+    count = env_counts[e]
+    if full == 0:
+        count = nc
+    grow = touch + skip
+    listed = int(0)
+    for i in range(count):
+        j = i
+        if full == 0:
+            j = near[e, i]
         bj = points[env_points[e, j]]
         r = rot * bj
         p = xe + r
         ph = to_hand * bj + to_hand_origin  # point in the hand frame
+        if full != 0 and _near_any(ph, palm_lo, palm_hi, r_lo, r_hi, l_lo, l_hi, grow):
+            near[e, listed] = j
+            listed = listed + 1
         u = anchors[e, j]  # the point's static-friction spring extension (world frame)
         in_contact = int(0)
         for b in range(3):
@@ -257,6 +300,11 @@ def step(
         elif u[0] != 0.0 or u[1] != 0.0 or u[2] != 0.0:
             anchors[e, j] = wp.vec3(0.0, 0.0, 0.0)  # contact lost: the spring relaxes
 
+    if full != 0:
+        near_count[e] = listed
+        scan_x[e] = to_hand_origin
+        scan_q[e] = qh
+        scan_s[e] = s
     if k == 0 and collided != 0:
         started_in_collision[e] = 1
     # integrate the object (semi-implicit Euler), world inertia from the body inertia

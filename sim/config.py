@@ -46,6 +46,9 @@ class ShakeConfig:
             2 mm the flat part of the Panda box finger is +-8.6 mm wide, as the real finger's pad is
             (flat to +-8.5-9 mm near the tip, then it drops away; ACRONYM's collision mesh).
         touch_distance: a finger touches the object if an object point is within this distance of it (m).
+        skip_distance: speed only, labels unchanged: a point farther than this from every box of the hand
+            (grown by ``touch_distance``) is skipped until the object has moved this far relative to the
+            hand, when the points are scanned again (m).
         cloud_points: surface points sampled on the object (area-weighted).
         points: at most this many of them per grasp: those near the fingers and palm at the start.
         reach: how far outside the finger region (gripper frame) points are kept (m).
@@ -69,6 +72,7 @@ class ShakeConfig:
     finger_margin: float = 0.0
     finger_edge_radius: float = 0.002
     touch_distance: float = 0.001
+    skip_distance: float = 0.005
     cloud_points: int = 20000
     points: int = 768
     reach: float = 0.03

@@ -105,6 +105,8 @@ def _run(
     body_pts = (pts - com).astype(np.float32)
     T_g_o = np.linalg.inv(T_object_gripper)
     env_points, env_counts, area_per_point = _select_points(pts, T_g_o, gripper, config, float(mesh.area))
+    # per environment, the farthest of its points from the centre of mass (m): bounds how far a rotation moves them
+    radius = np.array([np.linalg.norm(body_pts[r[:c]], axis=1).max() if c else 0.0 for r, c in zip(env_points, env_counts)], np.float32)
     x0 = (T_g_o[:, :3, :3] @ com + T_g_o[:, :3, 3]).astype(np.float32)
     q0 = Rotation.from_matrix(T_g_o[:, :3, :3]).as_quat().astype(np.float32)  # x, y, z, w
     with wp.ScopedDevice(device):
@@ -121,6 +123,9 @@ def _run(
             "anchors": (np.zeros((*env_points.shape, 3), np.float32), wp.vec3),
             "closed_x": (x0, wp.vec3), "closed_q": (q0, wp.quat), "touches": (f2, wp.vec2),
             "started": (np.zeros(n, np.int32), int), "bad": (np.zeros(n, np.int32), int),
+            "near": (np.zeros(env_points.shape, np.int32), int), "near_count": (np.full(n, -1, np.int32), int),
+            "scan_x": (f3, wp.vec3), "scan_q": (np.tile(np.float32([0, 0, 0, 1]), (n, 1)), wp.quat),
+            "scan_s": (f2, wp.vec2),
         }
         st = {k: wp.array(a, dtype=d) for k, (a, d) in initial.items()}
         x, q, v, w, fingers, finger_force, step_index, anchors = (st[k] for k in ("x", "q", "v", "w", "fingers", "finger_force", "step_index", "anchors"))
@@ -167,7 +172,11 @@ def _run(
             float(config.touch_distance),
             float(config.finger_margin),
             float(config.finger_edge_radius),
-            x, q, v, w, fingers, finger_force, step_index, anchors, closed_x, closed_q, touches, started, bad,
+            float(config.skip_distance),
+            wp.array(radius, dtype=float),
+            x, q, v, w, fingers, finger_force, step_index, anchors,
+            st["near"], st["near_count"], st["scan_x"], st["scan_q"], st["scan_s"],
+            closed_x, closed_q, touches, started, bad,
         ]
         launch = lambda: wp.launch(_kernels.step, dim=n, inputs=args)  # noqa: E731
         # one step to compile and load the kernel (a CUDA graph cannot capture module loading), then back

@@ -87,6 +87,25 @@ def test_rerun_is_identical_and_chunking_does_not_matter(mug_asset):
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
 
+def test_skipping_far_points_changes_no_label(mug_asset):
+    """Skipping points far from the hand is exact: same results as scanning every point every step, on real
+    Mug grasps that include whole-body grasps whose mug slips and turns."""
+    T = mug_asset.grasps.transforms[::50]  # 40 grasps
+    fast = shake(mug_asset, T, config=CFG)
+    every_step = shake(mug_asset, T, config=dataclasses.replace(CFG, skip_distance=1e-9))
+    assert 0 < fast["object_in_gripper"].sum() < len(T)
+    assert fast["object_motion_during_shaking_linear"].max() > 0.01  # some objects do move a lot
+    for k in fast:
+        np.testing.assert_array_equal(fast[k], every_step[k], err_msg=k)
+    # and a frictionless cube, which slides out of the grip without turning
+    T = np.stack([_grasp(0.01), _grasp(0.0), _grasp(-0.01)])
+    fast = shake(Body(CUBE, friction=0.0), T, config=CFG)
+    every_step = shake(Body(CUBE, friction=0.0), T, config=dataclasses.replace(CFG, skip_distance=1e-9))
+    assert fast["object_motion_during_shaking_linear"].min() > 0.01
+    for k in fast:
+        np.testing.assert_array_equal(fast[k], every_step[k], err_msg=k)
+
+
 def test_cuda_matches_cpu_when_present(mug_asset):
     import warp as wp
 
