@@ -164,6 +164,8 @@ def _parser() -> argparse.ArgumentParser:
     lg.add_argument("--device", default="cpu", help="cpu or cuda[:N]")
     lg.add_argument("--workers", type=_positive(int), help="CPU processes (default: one per core)")
     lg.add_argument("--chunk", type=_positive(int), default=512, help="grasps labelled between two saves")
+    lg.add_argument("--trials", type=_positive(int), default=1,
+                    help="runs per grasp (the grasp and slightly perturbed copies); success_fraction = fraction held")
     lg.add_argument("--mesh-root", metavar="DIR", help="root that object/file is relative to")
     return p
 
@@ -332,19 +334,24 @@ def _render_scene(args) -> int:
     return 0
 
 
-def _label(asset, grasp_file, path: Path, *, relabel: bool, device: str, workers=None, chunk: int = 512) -> int:
+def _label(asset, grasp_file, path: Path, *, relabel: bool, device: str, workers=None, chunk: int = 512, trials: int = 1) -> int:
     """Fill the simulator's qualities of ``grasp_file`` chunk by chunk, saving atomically after each."""
     from tqdm import tqdm
 
     from labels import write_grasp_file
-    from sim import QUALITY_KEYS, SOURCE, agreement, shake
+    from sim import FLOAT_QUALITY_KEYS, QUALITY_KEYS, SOURCE, ShakeConfig, agreement, shake
 
     g = grasp_file.grasps
     n = len(g)
     q = g.qualities.setdefault(SOURCE, {})
+    def unknown(k):
+        return np.full(n, np.nan) if k in FLOAT_QUALITY_KEYS else np.full(n, -1, np.int64)
+
     if "object_in_gripper" not in q or relabel:
         for k in QUALITY_KEYS:
-            q[k] = np.full(n, -1, np.int64) if "motion" not in k else np.full(n, np.nan)
+            q[k] = unknown(k)
+    for k in QUALITY_KEYS:  # a file labelled by an older version may lack a newer array
+        q.setdefault(k, unknown(k))
     todo = np.flatnonzero(np.asarray(q["object_in_gripper"]) < 0)
     if len(todo) == 0:
         print(f"{path}: all {n} grasps already labelled (use --relabel)")
@@ -353,13 +360,14 @@ def _label(asset, grasp_file, path: Path, *, relabel: bool, device: str, workers
     with tqdm(total=len(todo), desc="shake", unit="grasp", disable=None) as bar:
         for s in range(0, len(todo), chunk):
             idx = todo[s : s + chunk]
-            out = shake(asset, g.transforms[idx], device=device, workers=workers)
+            out = shake(asset, g.transforms[idx], config=ShakeConfig(trials=trials), device=device, workers=workers)
             for k in QUALITY_KEYS:
                 q[k][idx] = out[k]
             write_grasp_file(path, grasp_file)  # atomic; a rerun resumes from the unlabelled grasps
             bar.update(len(idx))
     ok = np.asarray(q["object_in_gripper"]) > 0
-    print(f"labelled {len(todo)} grasps of {path} in {time.perf_counter() - t0:.1f} s: {ok.mean():.3f} succeed (source {SOURCE!r})")
+    runs = f"; mean success_fraction over {trials} runs {np.nanmean(q['success_fraction']):.3f}" if trials > 1 else ""
+    print(f"labelled {len(todo)} grasps of {path} in {time.perf_counter() - t0:.1f} s: {ok.mean():.3f} succeed (source {SOURCE!r}){runs}")
     for other, metrics in g.qualities.items():  # e.g. ACRONYM's FleX labels: how far to trust ours here
         if other != SOURCE and "object_in_gripper" in metrics:
             a = agreement(q["object_in_gripper"], metrics["object_in_gripper"])
@@ -374,7 +382,7 @@ def _label_grasps(args) -> int:
     path = Path(args.grasp_file)
     gf = read_grasp_file(path)
     asset = load_asset(path, mesh_root=args.mesh_root)
-    return _label(asset, gf, path, relabel=args.relabel, device=args.device, workers=args.workers, chunk=args.chunk)
+    return _label(asset, gf, path, relabel=args.relabel, device=args.device, workers=args.workers, chunk=args.chunk, trials=args.trials)
 
 
 def _sample_grasps(args) -> int:

@@ -49,6 +49,11 @@ class ShakeConfig:
         skip_distance: speed only, labels unchanged: a point farther than this from every box of the hand
             (grown by ``touch_distance``) is skipped until the object has moved this far relative to the
             hand, when the points are scanned again (m).
+        trials: runs per grasp: the grasp as given, and ``trials - 1`` copies moved by a small random rigid
+            motion in the gripper frame; ``success_fraction`` is the fraction held (about 1 grasp in 9 on
+            the ACRONYM Mug flips its label under a 10 micrometre shift, so one run is a noisy label).
+        trial_position_sigma: standard deviation of the perturbation's translation per axis (m).
+        trial_rotation_sigma: standard deviation of the perturbation's rotation vector per axis (rad).
         cloud_points: surface points sampled on the object (area-weighted).
         points: at most this many of them per grasp: those near the fingers and palm at the start.
         reach: how far outside the finger region (gripper frame) points are kept (m).
@@ -73,6 +78,9 @@ class ShakeConfig:
     finger_edge_radius: float = 0.002
     touch_distance: float = 0.001
     skip_distance: float = 0.005
+    trials: int = 1
+    trial_position_sigma: float = 0.001
+    trial_rotation_sigma: float = 0.01
     cloud_points: int = 20000
     points: int = 768
     reach: float = 0.03

@@ -21,7 +21,7 @@ from labels import GraspSet, Gripper, panda
 from labels.antipodal import sample_surface
 from sim.config import ShakeConfig
 
-__all__ = ["shake", "SOURCE", "QUALITY_KEYS"]
+__all__ = ["shake", "SOURCE", "QUALITY_KEYS", "FLOAT_QUALITY_KEYS"]
 
 log = logging.getLogger(__name__)
 
@@ -35,7 +35,11 @@ QUALITY_KEYS = (
     "object_motion_during_shaking_angular",
     "started_in_collision",
     "non_finite",
+    "success_fraction",
 )
+#: The quality arrays of float type (the others are int64 flags).
+FLOAT_QUALITY_KEYS = tuple(k for k in QUALITY_KEYS if "motion" in k or k == "success_fraction")
+_RUN_KEYS = QUALITY_KEYS[:-1]  # what one simulation run gives; success_fraction combines runs
 
 
 def _angle(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
@@ -254,14 +258,47 @@ def shake(
     Returns:
         Quality arrays, each ``(N,)``: ``object_in_gripper`` (int64 0/1), object motion relative to the
         hand during closing and shaking, linear (m) and angular (rad), ``started_in_collision`` and
-        ``non_finite`` (int64 flags; a non-finite grasp is a failure with infinite shaking motion).
+        ``non_finite`` (int64 flags; a non-finite grasp is a failure with infinite shaking motion), all of
+        the grasp as given; and ``success_fraction`` (float64), the fraction of ``config.trials`` runs
+        (the grasp as given and ``trials - 1`` slightly perturbed copies) in which the object was held.
     """
     _check_device(device)
     T = grasps.transforms if isinstance(grasps, GraspSet) else np.asarray(grasps, dtype=np.float64).reshape(-1, 4, 4)
     gripper = gripper or panda()
     n = len(T)
     if n == 0:
-        return {k: np.zeros(0, np.float64 if "motion" in k else np.int64) for k in QUALITY_KEYS}
+        return {k: np.zeros(0, np.float64 if k in FLOAT_QUALITY_KEYS else np.int64) for k in QUALITY_KEYS}
+    k_trials = config.trials
+    if k_trials > 1:  # trial 0 is the grasp as given, the others perturbed around it
+        T = np.concatenate([T] + [T @ _perturbation(T, config, t) for t in range(1, k_trials)])
+        if progress:
+            outer = progress
+            progress = lambda done: outer(done // k_trials)  # noqa: E731
+    out = _run_all(asset, T, config, gripper, device, workers, batch, progress)
+    held = out["object_in_gripper"].reshape(k_trials, n)
+    out = {k: v[:n] for k, v in out.items()}
+    out["success_fraction"] = held.mean(axis=0)
+    return out
+
+
+def _perturbation(T: np.ndarray, config: ShakeConfig, trial: int) -> np.ndarray:
+    """``(N, 4, 4)`` small rigid motions in each gripper frame for one trial: rotation vector and translation
+    drawn normal with ``config.trial_rotation_sigma`` (rad) and ``config.trial_position_sigma`` (m) per axis.
+    Each grasp's draw comes from a Generator seeded by the seed, the trial and the grasp's own pose, so it does
+    not depend on which other grasps are labelled with it or in which chunk."""
+    out = np.tile(np.eye(4), (len(T), 1, 1))
+    draws = np.empty((len(T), 6))
+    for i, Ti in enumerate(T):
+        words = np.frombuffer(np.ascontiguousarray(Ti, dtype=np.float64).tobytes(), dtype=np.uint32)
+        draws[i] = np.random.default_rng([config.seed, trial, *words.tolist()]).standard_normal(6)
+    out[:, :3, :3] = Rotation.from_rotvec(draws[:, :3] * config.trial_rotation_sigma).as_matrix()
+    out[:, :3, 3] = draws[:, 3:] * config.trial_position_sigma
+    return out
+
+
+def _run_all(asset, T, config, gripper, device, workers, batch, progress) -> dict[str, np.ndarray]:
+    """One simulation run of every grasp in ``T``: one batch on CUDA, chunks over processes on CPU."""
+    n = len(T)
     common = (
         np.asarray(asset.mesh.vertices, dtype=np.float64),
         np.asarray(asset.mesh.faces, dtype=np.int64),
@@ -291,4 +328,4 @@ def shake(
                 parts.append(f.result())
                 if progress:
                     progress(sum(len(p["object_in_gripper"]) for p in parts))
-    return {k: np.concatenate([p[k] for p in parts]) for k in QUALITY_KEYS}
+    return {k: np.concatenate([p[k] for p in parts]) for k in _RUN_KEYS}

@@ -106,6 +106,22 @@ def test_skipping_far_points_changes_no_label(mug_asset):
         np.testing.assert_array_equal(fast[k], every_step[k], err_msg=k)
 
 
+def test_trials_give_a_success_fraction_independent_of_batching(mug_asset):
+    T = mug_asset.grasps.transforms[::100]  # 20 grasps
+    one = shake(mug_asset, T, config=CFG)
+    np.testing.assert_array_equal(one["success_fraction"], one["object_in_gripper"])
+    cfg = dataclasses.replace(CFG, trials=3)
+    three = shake(mug_asset, T, config=cfg)
+    for k in one:  # the grasp as given is trial 0: its labels and motions are unchanged
+        if k != "success_fraction":
+            np.testing.assert_array_equal(three[k], one[k], err_msg=k)
+    assert set(np.round(three["success_fraction"] * 3).astype(int)) <= {0, 1, 2, 3}
+    assert 0 < three["success_fraction"].mean() < 1
+    # each grasp's perturbations depend on the grasp itself, not on the batch it is labelled in
+    split = [shake(mug_asset, part, config=cfg, workers=1)["success_fraction"] for part in (T[7:], T[:7])]
+    np.testing.assert_array_equal(np.concatenate([split[1], split[0]]), three["success_fraction"])
+
+
 def test_cuda_matches_cpu_when_present(mug_asset):
     import warp as wp
 
