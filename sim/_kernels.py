@@ -96,6 +96,7 @@ def hand_pose(t: float, t_shake: float, t_rot: float, t_end: float, amp: float, 
 
 @wp.func
 def _inside_grown(p: wp.vec3, lo: wp.vec3, hi: wp.vec3, grow: float):
+    """Whether ``p`` lies in the box ``[lo, hi]`` grown by ``grow`` on every side."""
     return p[0] >= lo[0] - grow and p[0] <= hi[0] + grow and p[1] >= lo[1] - grow and p[1] <= hi[1] + grow and p[2] >= lo[2] - grow and p[2] <= hi[2] + grow
 
 
@@ -250,9 +251,7 @@ def step(
                 fvel = -ds[1]
             # cheap rejection: a point outside the box grown by the touch distance touches nothing
             # (the rounded finger lies inside its box), so skip the distance computation
-            if ph[0] < lo[0] - touch or ph[0] > hi[0] + touch:
-                continue
-            if ph[1] < lo[1] - touch or ph[1] > hi[1] + touch or ph[2] < lo[2] - touch or ph[2] > hi[2] + touch:
+            if not _inside_grown(ph, lo, hi, touch):
                 continue
             depth = float(0.0)
             nh = wp.vec3(0.0, 0.0, 0.0)
