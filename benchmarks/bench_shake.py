@@ -50,7 +50,7 @@ def report(path, mesh_root, args) -> tuple[np.ndarray, np.ndarray]:
         sys.exit(f"{path}: no FleX labels (grasps/qualities/flex) to compare with")
     flex = gf.grasps.qualities["flex"]
     ref = flex["object_in_gripper"][: args.num] > 0
-    config = ShakeConfig(trials=args.trials)
+    config = ShakeConfig() if args.trials is None else ShakeConfig(trials=args.trials)
     shake(obj, T[:4], config=config, device=args.device, workers=1)  # warm-up: kernel compile / load
     t0 = time.perf_counter()
     q = shake(obj, T, config=config, device=args.device, workers=args.workers)
@@ -80,13 +80,18 @@ def report(path, mesh_root, args) -> tuple[np.ndarray, np.ndarray]:
     if rows:
         print("  by offset of the object's z axis: " + "; ".join(rows))
     print(f"the other {rest.n} grasps: precision {rest.precision:.3f}  recall {rest.recall:.3f}  accuracy {rest.accuracy:.3f}")
-    print(f"speed: {len(T) / dt:.1f} grasps/s ({dt:.1f} s){f', {args.trials} runs per grasp' if args.trials > 1 else ''}")
-    if args.trials > 1:  # how the fraction held over perturbed runs predicts FleX's label
+    print(f"speed: {len(T) / dt:.1f} grasps/s ({dt:.1f} s){f', {config.trials} runs per grasp' if config.trials > 1 else ''}")
+    if config.trials > 1:  # how the fraction held over perturbed runs predicts FleX's label
         frac = q["success_fraction"]
         rows = [f"{v:.2f}: n {int((frac == v).sum())} FleX {ref[frac == v].mean():.2f}" for v in np.unique(frac)]
         print("FleX success by our success_fraction: " + "; ".join(rows))
         for th in np.unique(frac)[1:]:
             print(f"  called a success at fraction >= {th:.2f}: {agreement((frac >= th).astype(int), ref.astype(int)).summary()}")
+        # the same grasps, one run each (the label of the grasp as given, no vote)
+        t0 = time.perf_counter()
+        one = shake(obj, T, config=dataclasses.replace(config, trials=1), device=args.device, workers=args.workers)
+        t_one = time.perf_counter() - t0
+        print(f"one run per grasp: {agreement(one['object_in_gripper'], ref.astype(int)).summary()}; {len(T) / t_one:.1f} grasps/s")
     if args.reference:
         # the same kernels scanning every point at every step (no skipping of far points), on a subset
         m = min(args.reference, len(T))
@@ -109,7 +114,7 @@ def main() -> None:
     p.add_argument("--device", default="cpu")
     p.add_argument("--num", type=int, default=2000, help="grasps per file")
     p.add_argument("--workers", type=int, default=None)
-    p.add_argument("--trials", type=int, default=1, help="runs per grasp (ShakeConfig.trials); > 1 prints success_fraction vs FleX")
+    p.add_argument("--trials", type=int, default=None, help="runs per grasp (default ShakeConfig.trials, 5); > 1 prints success_fraction vs FleX and a one-run comparison")
     p.add_argument("--reference", type=int, default=200, help="grasps for the no-skipping reference run (0: none)")
     args = p.parse_args()
     if not args.files:

@@ -164,8 +164,9 @@ def _parser() -> argparse.ArgumentParser:
     lg.add_argument("--device", default="cpu", help="cpu or cuda[:N]")
     lg.add_argument("--workers", type=_positive(int), help="CPU processes (default: one per core)")
     lg.add_argument("--chunk", type=_positive(int), default=512, help="grasps labelled between two saves")
-    lg.add_argument("--trials", type=_positive(int), default=1,
-                    help="runs per grasp (the grasp and slightly perturbed copies); success_fraction = fraction held")
+    lg.add_argument("--trials", type=_positive(int),
+                    help="runs per grasp: the grasp and slightly perturbed copies (default 5); success_fraction = "
+                    "fraction held, object_in_gripper = held in at least 80%% of them (1: a single run)")
     lg.add_argument("--mesh-root", metavar="DIR", help="root that object/file is relative to")
     return p
 
@@ -334,7 +335,7 @@ def _render_scene(args) -> int:
     return 0
 
 
-def _label(asset, grasp_file, path: Path, *, relabel: bool, device: str, workers=None, chunk: int = 512, trials: int = 1) -> int:
+def _label(asset, grasp_file, path: Path, *, relabel: bool, device: str, workers=None, chunk: int = 512, trials: int | None = None) -> int:
     """Fill the simulator's qualities of ``grasp_file`` chunk by chunk, saving atomically after each."""
     from tqdm import tqdm
 
@@ -356,17 +357,18 @@ def _label(asset, grasp_file, path: Path, *, relabel: bool, device: str, workers
     if len(todo) == 0:
         print(f"{path}: all {n} grasps already labelled (use --relabel)")
         return 0
+    config = ShakeConfig() if trials is None else ShakeConfig(trials=trials)
     t0 = time.perf_counter()
     with tqdm(total=len(todo), desc="shake", unit="grasp", disable=None) as bar:
         for s in range(0, len(todo), chunk):
             idx = todo[s : s + chunk]
-            out = shake(asset, g.transforms[idx], config=ShakeConfig(trials=trials), device=device, workers=workers)
+            out = shake(asset, g.transforms[idx], config=config, device=device, workers=workers)
             for k in QUALITY_KEYS:
                 q[k][idx] = out[k]
             write_grasp_file(path, grasp_file)  # atomic; a rerun resumes from the unlabelled grasps
             bar.update(len(idx))
     ok = np.asarray(q["object_in_gripper"]) > 0
-    runs = f"; mean success_fraction over {trials} runs {np.nanmean(q['success_fraction']):.3f}" if trials > 1 else ""
+    runs = f"; mean success_fraction over {config.trials} runs {np.nanmean(q['success_fraction']):.3f}" if config.trials > 1 else ""
     print(f"labelled {len(todo)} grasps of {path} in {time.perf_counter() - t0:.1f} s: {ok.mean():.3f} succeed (source {SOURCE!r}){runs}")
     for other, metrics in g.qualities.items():  # e.g. ACRONYM's FleX labels: how far to trust ours here
         if other != SOURCE and "object_in_gripper" in metrics:

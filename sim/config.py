@@ -52,6 +52,9 @@ class ShakeConfig:
         trials: runs per grasp: the grasp as given, and ``trials - 1`` copies moved by a small random rigid
             motion in the gripper frame; ``success_fraction`` is the fraction held (about 1 grasp in 9 on
             the ACRONYM Mug flips its label under a 10 micrometre shift, so one run is a noisy label).
+        success_threshold: ``object_in_gripper`` is 1 when at least this fraction of the runs held the object
+            (and the grasp as given stayed finite): with the defaults, 4 of 5. With ``trials = 1`` it is the
+            single run's outcome.
         trial_position_sigma: standard deviation of the perturbation's translation per axis (m).
         trial_rotation_sigma: standard deviation of the perturbation's rotation vector per axis (rad).
         cloud_points: surface points sampled on the object (area-weighted).
@@ -78,7 +81,8 @@ class ShakeConfig:
     finger_edge_radius: float = 0.002
     touch_distance: float = 0.001
     skip_distance: float = 0.005
-    trials: int = 1
+    trials: int = 5
+    success_threshold: float = 0.8
     trial_position_sigma: float = 0.001
     trial_rotation_sigma: float = 0.01
     cloud_points: int = 20000
@@ -92,6 +96,10 @@ class ShakeConfig:
                 continue
             if not (v > 0):
                 raise ValueError(f"ShakeConfig.{k} must be > 0, got {v}")
+        if not self.success_threshold <= 1:
+            raise ValueError(f"ShakeConfig.success_threshold must be in (0, 1], got {self.success_threshold}")
+        if int(self.trials) != self.trials:
+            raise ValueError(f"ShakeConfig.trials must be a whole number, got {self.trials}")
 
     def close_time(self, max_aperture: float) -> float:
         """Duration of the closing phase for a gripper of ``max_aperture`` (s)."""

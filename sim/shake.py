@@ -261,11 +261,12 @@ def shake(
         progress: called with the number of grasps done.
 
     Returns:
-        Quality arrays, each ``(N,)``: ``object_in_gripper`` (int64 0/1), object motion relative to the
-        hand during closing and shaking, linear (m) and angular (rad), ``started_in_collision`` and
-        ``non_finite`` (int64 flags; a non-finite grasp is a failure with infinite shaking motion), all of
-        the grasp as given; and ``success_fraction`` (float64), the fraction of ``config.trials`` runs
-        (the grasp as given and ``trials - 1`` slightly perturbed copies) in which the object was held.
+        Quality arrays, each ``(N,)``: ``success_fraction`` (float64), the fraction of ``config.trials``
+        runs (the grasp as given and ``trials - 1`` slightly perturbed copies) in which the object was
+        held; ``object_in_gripper`` (int64 0/1), 1 where that fraction reaches ``config.success_threshold``;
+        and, of the grasp as given, the object's motion relative to the hand during closing and shaking,
+        linear (m) and angular (rad), ``started_in_collision`` and ``non_finite`` (int64 flags; a
+        non-finite grasp is a failure with infinite shaking motion).
     """
     _check_device(device)
     T = grasps.transforms if isinstance(grasps, GraspSet) else np.asarray(grasps, dtype=np.float64).reshape(-1, 4, 4)
@@ -281,8 +282,11 @@ def shake(
             progress = lambda done: outer(done // k_trials)  # noqa: E731
     out = _run_all(asset, T, config, gripper, device, workers, batch, progress)
     held = out["object_in_gripper"].reshape(k_trials, n)
-    out = {k: v[:n] for k, v in out.items()}
+    out = {k: v[:n] for k, v in out.items()}  # trial 0, the grasp as given: its motions and flags
     out["success_fraction"] = held.mean(axis=0)
+    # the label: held in at least success_threshold of the runs (4 of 5 by default), never a non-finite grasp
+    need = int(np.ceil(config.success_threshold * k_trials - 1e-9))
+    out["object_in_gripper"] = ((held.sum(axis=0) >= need) & (out["non_finite"] == 0)).astype(np.int64)
     return out
 
 

@@ -118,3 +118,7 @@ def test_label_grasps_reports_agreement_with_flex(tmp_path, mug_h5):
     a = agreement(q["warp"]["object_in_gripper"], q["flex"]["object_in_gripper"])
     assert a.n == 20
     assert f"against 'flex' (success = positive) on {a.summary()}" in r.stdout
+    # by default each grasp runs 5 times; the stored label is the vote (held in at least 4 of 5)
+    w = q["warp"]
+    assert "over 5 runs" in r.stdout
+    np.testing.assert_array_equal(w["object_in_gripper"], np.round(w["success_fraction"] * 5) >= 4)

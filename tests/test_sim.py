@@ -9,7 +9,7 @@ pytest.importorskip("warp")
 from labels import panda  # noqa: E402
 from sim import ShakeConfig, shake  # noqa: E402
 
-CFG = ShakeConfig(cloud_points=6000, points=512)
+CFG = ShakeConfig(cloud_points=6000, points=512, trials=1)  # single runs: the physics tests
 
 
 @dataclasses.dataclass
@@ -112,11 +112,17 @@ def test_trials_give_a_success_fraction_independent_of_batching(mug_asset):
     np.testing.assert_array_equal(one["success_fraction"], one["object_in_gripper"])
     cfg = dataclasses.replace(CFG, trials=3)
     three = shake(mug_asset, T, config=cfg)
-    for k in one:  # the grasp as given is trial 0: its labels and motions are unchanged
-        if k != "success_fraction":
+    for k in one:  # the grasp as given is trial 0: its motions and flags are unchanged
+        if k not in ("success_fraction", "object_in_gripper"):
             np.testing.assert_array_equal(three[k], one[k], err_msg=k)
-    assert set(np.round(three["success_fraction"] * 3).astype(int)) <= {0, 1, 2, 3}
+    runs_held = np.round(three["success_fraction"] * 3).astype(int)
+    assert set(runs_held) <= {0, 1, 2, 3}
     assert 0 < three["success_fraction"].mean() < 1
+    # the label is the vote: 0.8 of 3 runs needs all 3; a threshold of 1/3 needs any one
+    np.testing.assert_array_equal(three["object_in_gripper"], runs_held == 3)
+    any_one = shake(mug_asset, T, config=dataclasses.replace(cfg, success_threshold=1 / 3))
+    np.testing.assert_array_equal(any_one["object_in_gripper"], runs_held >= 1)
+    assert (runs_held == 3).sum() < (runs_held >= 1).sum()  # the subset is not trivial: some grasps differ
     # each grasp's perturbations depend on the grasp itself, not on the batch it is labelled in
     split = [shake(mug_asset, part, config=cfg, workers=1)["success_fraction"] for part in (T[7:], T[:7])]
     np.testing.assert_array_equal(np.concatenate([split[1], split[0]]), three["success_fraction"])
@@ -165,3 +171,14 @@ def test_bad_device_is_a_clear_error():
             shake(Body(CUBE), T, config=CFG, device="cuda")
     with pytest.raises(ValueError, match="device 'cuda:7'"):
         shake(Body(CUBE), T, config=CFG, device="cuda:7")
+
+
+@pytest.mark.parametrize("bad, message", [
+    ({"success_threshold": 0.0}, "success_threshold must be > 0"),
+    ({"success_threshold": 1.5}, r"success_threshold must be in \(0, 1\]"),
+    ({"trials": 2.5}, "trials must be a whole number"),
+    ({"trials": 0}, "trials must be > 0"),
+])
+def test_config_rejects_bad_trial_settings(bad, message):
+    with pytest.raises(ValueError, match=message):
+        ShakeConfig(**bad)
