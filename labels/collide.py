@@ -76,12 +76,10 @@ class _WarpGeometry:
     """The meshes as Warp arrays: one triangle tree per distinct mesh, float64 vertices, global indices."""
 
     def __init__(self, meshes: Sequence[trimesh.Trimesh], poses: np.ndarray) -> None:
-        import warp as wp
-
         from labels import _box_mesh_kernels
+        from labels.warp_init import init_warp
 
-        wp.config.log_level = max(wp.config.log_level, wp.LOG_ERROR)  # no banner or load messages
-        wp.init()
+        wp = init_warp()
         self.wp, self.kernels = wp, _box_mesh_kernels
         unique: dict[int, int] = {}
         verts, faces, lo, hi, first, count, roots = [], [], [], [], [], [], []

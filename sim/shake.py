@@ -19,6 +19,7 @@ from scipy.spatial.transform import Rotation
 
 from labels import GraspSet, Gripper, panda
 from labels.antipodal import sample_surface
+from labels.warp_init import init_warp
 from sim.config import ShakeConfig
 
 __all__ = ["shake", "SOURCE", "QUALITY_KEYS", "FLOAT_QUALITY_KEYS"]
@@ -101,7 +102,7 @@ def _run(
 
     from sim import _kernels
 
-    _init_warp()
+    init_warp()
     n = len(T_object_gripper)
     mesh = trimesh.Trimesh(mesh_vertices, mesh_faces, process=False)
     pts, _ = sample_surface(mesh, config.cloud_points, np.random.default_rng(config.seed))
@@ -214,21 +215,12 @@ def _run(
     }
 
 
-def _init_warp():
-    """Import and initialise Warp quietly (no banner or load messages); returns the module."""
-    import warp as wp
-
-    wp.config.log_level = max(wp.config.log_level, wp.LOG_ERROR)
-    wp.init()
-    return wp
-
-
 def _check_device(device: str) -> None:
     """Raise a clear ValueError for a device name Warp cannot run here, before any work starts."""
     if not re.fullmatch(r"cpu|cuda(:\d+)?", device):
         raise ValueError(f"device must be 'cpu', 'cuda' or 'cuda:N', got {device!r}")
     if device.startswith("cuda"):
-        wp = _init_warp()
+        wp = init_warp()
         count = wp.get_cuda_device_count()
         index = int(device.partition(":")[2] or 0)
         if index >= count:

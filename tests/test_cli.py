@@ -114,6 +114,7 @@ def test_label_grasps_reports_agreement_with_flex(tmp_path, mug_h5):
     write_grasp_file(path, small)
     r = run("label-grasps", str(path), "--mesh-root", str(mug_h5.parents[1]), "--workers", "1")
     assert r.returncode == 0, r.stderr
+    assert "Warp CUDA warning" not in r.stderr  # Warp's native no-driver notice goes to the log, not the terminal
     q = read_grasp_file(path).grasps.qualities
     a = agreement(q["warp"]["object_in_gripper"], q["flex"]["object_in_gripper"])
     assert a.n == 20
