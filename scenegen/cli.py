@@ -163,7 +163,8 @@ def _parser() -> argparse.ArgumentParser:
     lg.add_argument("--relabel", action="store_true", help="label every grasp, not only those without a label")
     lg.add_argument("--device", default="cpu", help="cpu or cuda[:N]")
     lg.add_argument("--workers", type=_positive(int), help="CPU processes (default: one per core)")
-    lg.add_argument("--chunk", type=_positive(int), default=512, help="grasps labelled between two saves")
+    lg.add_argument("--chunk", type=_positive(int),
+                    help="grasps labelled between two saves (default 512 on CPU, 4096 on CUDA: one GPU batch fills more of the device)")
     lg.add_argument("--trials", type=_positive(int),
                     help="runs per grasp: the grasp and slightly perturbed copies (default 5); success_fraction = "
                     "fraction held, object_in_gripper = held in at least 80%% of them (1: a single run)")
@@ -335,7 +336,7 @@ def _render_scene(args) -> int:
     return 0
 
 
-def _label(asset, grasp_file, path: Path, *, relabel: bool, device: str, workers=None, chunk: int = 512, trials: int | None = None) -> int:
+def _label(asset, grasp_file, path: Path, *, relabel: bool, device: str, workers=None, chunk: int | None = None, trials: int | None = None) -> int:
     """Fill the simulator's qualities of ``grasp_file`` chunk by chunk, saving atomically after each."""
     from tqdm import tqdm
 
@@ -358,6 +359,7 @@ def _label(asset, grasp_file, path: Path, *, relabel: bool, device: str, workers
         print(f"{path}: all {n} grasps already labelled (use --relabel)")
         return 0
     config = ShakeConfig() if trials is None else ShakeConfig(trials=trials)
+    chunk = chunk or (512 if device == "cpu" else 4096)
     t0 = time.perf_counter()
     with tqdm(total=len(todo), desc="shake", unit="grasp", disable=None) as bar:
         for s in range(0, len(todo), chunk):
