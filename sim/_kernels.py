@@ -229,8 +229,6 @@ def step(
         if full == 0:
             j = near[e, i]
         bj = points[env_points[e, j]]
-        r = rot * bj
-        p = xe + r
         ph = to_hand * bj + to_hand_origin  # point in the hand frame
         if full != 0 and _near_any(ph, palm_lo, palm_hi, r_lo, r_hi, l_lo, l_hi, grow):
             near[e, listed] = j
@@ -269,6 +267,8 @@ def step(
             if depth <= 0.0:
                 continue
             collided = 1
+            r = rot * bj  # world offset from the centre of mass: only a point in contact needs it
+            p = xe + r
             n = wp.quat_rotate(hq, nh)
             v_box = hv + wp.cross(hw, p) + wp.quat_rotate(hq, wp.vec3(fvel, 0.0, 0.0))
             v_rel = ve + wp.cross(we, r) - v_box
