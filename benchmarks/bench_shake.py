@@ -5,6 +5,7 @@ Prints accuracy, precision, recall, F1, the Spearman rank correlation of each mo
 and grasps per second.
 
     python benchmarks/bench_shake.py [FILE.h5 ...] [--mesh-root DIR] [--device cpu|cuda] [--num N]
+    python benchmarks/bench_shake.py F.h5 --speed --device cuda  # speed only: any grasp file, no FleX labels
 
 With no files it runs the ACRONYM sample's Mug (../shared/acronym); given other ACRONYM grasp files (with
 FleX labels) it reports each and all of them pooled, so the defaults can be checked on other objects.
@@ -107,6 +108,32 @@ def report(path, mesh_root, args) -> tuple[np.ndarray, np.ndarray]:
     return ours, ref
 
 
+def speed_report(path, mesh_root, args) -> None:
+    """Speed only, for any grasp file (no FleX labels needed): grasps/s on ``args.device`` and, on a device
+    other than the CPU, how its labels agree with CPU labels on the first ``args.compare`` grasps."""
+    from labels.warp_init import init_warp
+
+    gf = load_grasps(path)
+    asset = load_asset(path, mesh_root=mesh_root)
+    T = gf.grasps.transforms[: args.num]
+    config = ShakeConfig() if args.trials is None else ShakeConfig(trials=args.trials)
+    shake(asset, T[:4], config=config, device=args.device, workers=1)  # warm-up: kernel compile / load
+    t0 = time.perf_counter()
+    q = shake(asset, T, config=config, device=args.device, workers=args.workers)
+    dt = time.perf_counter() - t0
+    name = init_warp().get_device(args.device).name
+    print(f"{Path(path).name}: {len(T)} grasps, runs per grasp {config.trials}, device {args.device} ({name}): "
+          f"{len(T) / dt:.1f} grasps/s ({dt:.2f} s); success {q['object_in_gripper'].mean():.3f}")
+    if args.device != "cpu" and args.compare:
+        m = min(args.compare, len(T))
+        t0 = time.perf_counter()
+        ref = shake(asset, T[:m], config=config, device="cpu", workers=args.workers)
+        t_cpu = time.perf_counter() - t0
+        same = np.mean(ref["object_in_gripper"] == q["object_in_gripper"][:m])
+        print(f"cpu ({args.workers or 'all'} workers) on the first {m}: {m / t_cpu:.1f} grasps/s; "
+              f"{args.device} is {t_cpu / m * len(T) / dt:.1f}x faster; labels agree on {same:.3f}")
+
+
 def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("files", nargs="*", help="ACRONYM grasp files with FleX labels (default: the sample's Mug)")
@@ -116,7 +143,18 @@ def main() -> None:
     p.add_argument("--workers", type=int, default=None)
     p.add_argument("--trials", type=int, default=None, help="runs per grasp (default ShakeConfig.trials, 5); > 1 prints success_fraction vs FleX and a one-run comparison")
     p.add_argument("--reference", type=int, default=200, help="grasps for the no-skipping reference run (0: none)")
+    p.add_argument("--speed", action="store_true", help="speed only: the files need no FleX labels (e.g. `scenegen sample-grasps demo:mug --out F.h5`)")
+    p.add_argument("--compare", type=int, default=256, help="with --speed on a device other than cpu: grasps also labelled on the CPU")
     args = p.parse_args()
+    if args.speed:
+        if not args.files:
+            sys.exit("bench_shake: --speed needs grasp files")
+        try:
+            for f in args.files:
+                speed_report(f, args.mesh_root, args)
+        except (GraspFileError, MeshError) as e:
+            sys.exit(f"bench_shake: {e}")
+        return
     if not args.files:
         need_acronym()
     files = args.files or [MUG_H5]
