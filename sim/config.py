@@ -100,6 +100,7 @@ class ShakeConfig:
             raise ValueError(f"ShakeConfig.success_threshold must be in (0, 1], got {self.success_threshold}")
         if int(self.trials) != self.trials:
             raise ValueError(f"ShakeConfig.trials must be a whole number, got {self.trials}")
+        object.__setattr__(self, "trials", int(self.trials))  # 5.0 or numpy's 5 -> 5
 
     def close_time(self, max_aperture: float) -> float:
         """Duration of the closing phase for a gripper of ``max_aperture`` (s)."""
