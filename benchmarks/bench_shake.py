@@ -42,20 +42,26 @@ def span_across_fingers(mesh, T: np.ndarray, gripper) -> np.ndarray:
     return out
 
 
+def timed_labels(gf, path, mesh_root, args):
+    """Label the first ``args.num`` grasps of a loaded grasp file on ``args.device`` after a warm-up (kernel
+    compile / load); returns the asset, the ``(N, 4, 4)`` grasps, the config, the qualities and the time (s)."""
+    asset = load_asset(path, mesh_root=mesh_root)
+    T = gf.grasps.transforms[: args.num]
+    config = ShakeConfig() if args.trials is None else ShakeConfig(trials=args.trials)
+    shake(asset, T[:4], config=config, device=args.device, workers=1)
+    t0 = time.perf_counter()
+    q = shake(asset, T, config=config, device=args.device, workers=args.workers)
+    return asset, T, config, q, time.perf_counter() - t0
+
+
 def report(path, mesh_root, args) -> tuple[np.ndarray, np.ndarray]:
     """Label one ACRONYM file's grasps and print how they agree with its FleX labels; returns (ours, FleX)."""
     gf = load_grasps(path)
-    obj = load_asset(path, mesh_root=mesh_root)
-    T = gf.grasps.transforms[: args.num]
     if "flex" not in gf.grasps.qualities:
         sys.exit(f"{path}: no FleX labels (grasps/qualities/flex) to compare with")
     flex = gf.grasps.qualities["flex"]
     ref = flex["object_in_gripper"][: args.num] > 0
-    config = ShakeConfig() if args.trials is None else ShakeConfig(trials=args.trials)
-    shake(obj, T[:4], config=config, device=args.device, workers=1)  # warm-up: kernel compile / load
-    t0 = time.perf_counter()
-    q = shake(obj, T, config=config, device=args.device, workers=args.workers)
-    dt = time.perf_counter() - t0
+    obj, T, config, q, dt = timed_labels(gf, path, mesh_root, args)
     ours = q["object_in_gripper"] > 0
     a = agreement(ours.astype(int), ref.astype(int))
     print(f"shake simulator vs FleX, {Path(path).name}, device {args.device}")
@@ -113,14 +119,7 @@ def speed_report(path, mesh_root, args) -> None:
     other than the CPU, how its labels agree with CPU labels on the first ``args.compare`` grasps."""
     from labels.warp_init import init_warp
 
-    gf = load_grasps(path)
-    asset = load_asset(path, mesh_root=mesh_root)
-    T = gf.grasps.transforms[: args.num]
-    config = ShakeConfig() if args.trials is None else ShakeConfig(trials=args.trials)
-    shake(asset, T[:4], config=config, device=args.device, workers=1)  # warm-up: kernel compile / load
-    t0 = time.perf_counter()
-    q = shake(asset, T, config=config, device=args.device, workers=args.workers)
-    dt = time.perf_counter() - t0
+    asset, T, config, q, dt = timed_labels(load_grasps(path), path, mesh_root, args)
     name = init_warp().get_device(args.device).name
     print(f"{Path(path).name}: {len(T)} grasps, runs per grasp {config.trials}, device {args.device} ({name}): "
           f"{len(T) / dt:.1f} grasps/s ({dt:.2f} s); success {q['object_in_gripper'].mean():.3f}")
@@ -146,23 +145,16 @@ def main() -> None:
     p.add_argument("--speed", action="store_true", help="speed only: the files need no FleX labels (e.g. `scenegen sample-grasps demo:mug --out F.h5`)")
     p.add_argument("--compare", type=int, default=256, help="with --speed on a device other than cpu: grasps also labelled on the CPU")
     args = p.parse_args()
-    if args.speed:
-        if not args.files:
-            sys.exit("bench_shake: --speed needs grasp files")
-        try:
-            for f in args.files:
-                speed_report(f, args.mesh_root, args)
-        except (GraspFileError, MeshError) as e:
-            sys.exit(f"bench_shake: {e}")
-        return
+    if args.speed and not args.files:
+        sys.exit("bench_shake: --speed needs grasp files")
     if not args.files:
         need_acronym()
     files = args.files or [MUG_H5]
     try:
-        pooled = [report(f, args.mesh_root, args) for f in files]
+        pooled = [(speed_report if args.speed else report)(f, args.mesh_root, args) for f in files]
     except (GraspFileError, MeshError) as e:
         sys.exit(f"bench_shake: {e}")
-    if len(files) > 1:
+    if len(files) > 1 and not args.speed:
         ours, ref = (np.concatenate(x) for x in zip(*pooled))
         print(f"all {len(files)} files: {agreement(ours.astype(int), ref.astype(int)).summary()}")
 
