@@ -57,37 +57,52 @@ def _origin(x: np.ndarray, q: np.ndarray, com: np.ndarray) -> np.ndarray:
     return x - Rotation.from_quat(q).apply(com)
 
 
-def _select_points(
-    cloud: np.ndarray, T_g_o: np.ndarray, gripper: Gripper, config: ShakeConfig, area: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per environment, the cloud points that can reach the fingers: those within ``config.reach`` of the
-    finger region (gripper frame, at the start), at most ``config.points`` of them, evenly thinned.
-
-    Returns:
-        ``(N, P)`` int indices into ``cloud`` (-1 padded), ``(N,)`` counts, and ``(N,)`` the surface area
-        one point stands for in each environment (m^2).
-    """
+def _selection_box(gripper: Gripper, config: ShakeConfig) -> tuple[np.ndarray, np.ndarray]:
+    """``(3,)`` lower and upper corners (gripper frame, m) of the box whose cloud points a grasp simulates:
+    the open fingers' region grown by ``config.reach``, and down to the palm."""
     lo = np.array([-gripper.max_aperture / 2 - gripper.finger_size[0], -gripper.finger_size[1] / 2, gripper.finger_z[0]]) - config.reach
     hi = np.array([gripper.max_aperture / 2 + gripper.finger_size[0], gripper.finger_size[1] / 2, gripper.finger_z[1]]) + config.reach
-    lo[2] = float(gripper.palm_boxes[:, 0, 2].min())  # down to the palm
-    rows = []
-    cloud_t = np.ascontiguousarray(cloud.T)  # (3, M)
-    for T in T_g_o:
-        # one gripper-frame coordinate at a time, each on the points the earlier ones kept (2.2x faster
-        # than transforming every point fully; same points)
-        idx = np.arange(len(cloud))
-        for a in (2, 0, 1):
-            pa = T[a, :3] @ (cloud_t if len(idx) == len(cloud) else cloud_t[:, idx]) + T[a, 3]
-            idx = idx[(pa >= lo[a]) & (pa <= hi[a])]
-        rows.append(idx)
+    lo[2] = float(gripper.palm_boxes[:, 0, 2].min())
+    return lo, hi
+
+
+def _select_points(
+    cloud: np.ndarray, body, T_g_o: np.ndarray, gripper: Gripper, config: ShakeConfig, area: float
+):
+    """Per environment, the cloud points that can reach the fingers: those within ``config.reach`` of the
+    finger region (gripper frame, at the start), at most ``config.points`` of them, evenly thinned (every
+    ``ceil(n / points)``-th in index order). Two kernel launches over the environments on the current Warp
+    device (count, then list); one host synchronisation, for the counts.
+
+    Args:
+        cloud: ``(M, 3)`` surface points, object frame (m).
+        body: Warp ``(M,)`` vec3: the same points relative to the centre of mass (m).
+        T_g_o: ``(N, 4, 4)`` object to gripper frame, one per environment.
+
+    Returns:
+        ``env_points`` (Warp ``(N, P)`` int indices into ``cloud``, -1 padded), ``(N,)`` counts, ``(N,)`` the
+        surface area one point stands for in each environment (m^2), and ``radius`` (Warp ``(N,)``: the
+        farthest listed point's distance from the centre of mass, m).
+    """
+    import warp as wp
+
+    from sim import _kernels
+
+    lo, hi = _selection_box(gripper, config)
+    n = len(T_g_o)
+    cloud_wp = wp.array(np.asarray(cloud, np.float64), dtype=wp.vec3d)
+    T_wp = wp.array(np.ascontiguousarray(T_g_o, np.float64), dtype=wp.mat44d)
+    region = (wp.vec3d(*lo), wp.vec3d(*hi))
+    counts = wp.zeros(n, dtype=int)
+    wp.launch(_kernels.count_region_points, dim=n, inputs=[cloud_wp, T_wp, *region, counts])
+    found = counts.numpy().astype(np.int64)
     # thin each environment on its own, so results do not depend on how grasps are batched
-    steps = np.array([max(1, int(np.ceil(len(r) / config.points))) for r in rows], dtype=np.int64)
-    rows = [r[::k] for r, k in zip(rows, steps)]
-    width = max(1, max((len(r) for r in rows), default=1))
-    out = np.full((len(rows), width), -1, dtype=np.int32)
-    for i, r in enumerate(rows):
-        out[i, : len(r)] = r
-    return out, np.array([len(r) for r in rows], dtype=np.int32), (area / len(cloud)) * steps.astype(np.float32)
+    stride = np.maximum(1, -(-found // config.points))
+    kept = -(-found // stride)
+    env_points = wp.full((n, max(1, int(kept.max(initial=0)))), -1, dtype=int)
+    radius = wp.zeros(n, dtype=float)
+    wp.launch(_kernels.list_region_points, dim=n, inputs=[cloud_wp, body, T_wp, *region, wp.array(stride.astype(np.int32), dtype=int), env_points, radius])
+    return env_points, kept.astype(np.int32), (area / len(cloud)) * stride.astype(np.float32), radius
 
 
 def _run(
@@ -112,16 +127,12 @@ def _run(
     n = len(T_object_gripper)
     mesh = trimesh.Trimesh(mesh_vertices, mesh_faces, process=False)
     pts, _ = sample_surface(mesh, config.cloud_points, np.random.default_rng(config.seed))
-    body_pts = (pts - com).astype(np.float32)
     T_g_o = np.linalg.inv(T_object_gripper)
-    env_points, env_counts, area_per_point = _select_points(pts, T_g_o, gripper, config, float(mesh.area))
-    # per environment, the farthest of its points from the centre of mass (m): bounds how far a rotation moves them
-    radius = np.array([np.linalg.norm(body_pts[r[:c]], axis=1).max() if c else 0.0 for r, c in zip(env_points, env_counts)], np.float32)
     x0 = (T_g_o[:, :3, :3] @ com + T_g_o[:, :3, 3]).astype(np.float32)
     q0 = Rotation.from_matrix(T_g_o[:, :3, :3]).as_quat().astype(np.float32)  # x, y, z, w
     with wp.ScopedDevice(device):
-        points = wp.array(body_pts, dtype=wp.vec3)
-        env_points_wp = wp.array(env_points, dtype=int)
+        points = wp.array((pts - com).astype(np.float32), dtype=wp.vec3)  # relative to the centre of mass
+        env_points_wp, env_counts, area_per_point, radius = _select_points(pts, points, T_g_o, gripper, config, float(mesh.area))
         env_counts_wp = wp.array(env_counts, dtype=int)
         half = gripper.max_aperture / 2
         # the state's initial values, in one place: the arrays are made from them and reset to them
@@ -130,10 +141,10 @@ def _run(
             "x": (x0, wp.vec3), "q": (q0, wp.quat), "v": (f3, wp.vec3), "w": (f3, wp.vec3),
             "fingers": (np.full((n, 2), half, np.float32), wp.vec2), "finger_force": (f2, wp.vec2),
             "step_index": (np.zeros(n, np.int32), int),
-            "anchors": (np.zeros((*env_points.shape, 3), np.float32), wp.vec3),
+            "anchors": (np.zeros((*env_points_wp.shape, 3), np.float32), wp.vec3),
             "closed_x": (x0, wp.vec3), "closed_q": (q0, wp.quat), "touches": (f2, wp.vec2),
             "started": (np.zeros(n, np.int32), int), "bad": (np.zeros(n, np.int32), int),
-            "near": (np.zeros(env_points.shape, np.int32), int), "near_count": (np.full(n, -1, np.int32), int),
+            "near": (np.zeros(env_points_wp.shape, np.int32), int), "near_count": (np.full(n, -1, np.int32), int),
             "scan_x": (f3, wp.vec3), "scan_q": (np.tile(np.float32([0, 0, 0, 1]), (n, 1)), wp.quat),
             "scan_s": (f2, wp.vec2),
         }
@@ -183,7 +194,7 @@ def _run(
             float(config.finger_margin),
             float(config.finger_edge_radius),
             float(config.skip_distance),
-            wp.array(radius, dtype=float),
+            radius,
             x, q, v, w, fingers, finger_force, step_index, anchors,
             st["near"], st["near_count"], st["scan_x"], st["scan_q"], st["scan_s"],
             closed_x, closed_q, touches, started, bad,
@@ -288,16 +299,32 @@ def shake(
     return out
 
 
+#: Perturbations are looked up in a table of this many draws per trial, by a hash of the grasp's pose.
+_TABLE_SIZE = 1 << 16
+
+
+def _pose_hash(T: np.ndarray) -> np.ndarray:
+    """``(N,)`` uint64 hash of each ``(4, 4)`` float64 pose's bytes in ``T`` ``(N, 4, 4)``: splitmix64's
+    finaliser applied word by word, vectorised over the grasps (NumPy has no vectorised hash of rows)."""
+    words = np.ascontiguousarray(T, dtype=np.float64).reshape(len(T), 16).view(np.uint64)
+    h = np.full(len(T), 0x9E3779B97F4A7C15, dtype=np.uint64)
+    for j in range(16):  # uint64 arithmetic wraps, as the hash wants
+        h = h ^ words[:, j]
+        h = (h ^ (h >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        h = (h ^ (h >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        h = h ^ (h >> np.uint64(31))
+    return h
+
+
 def _perturbation(T: np.ndarray, config: ShakeConfig, trial: int) -> np.ndarray:
     """``(N, 4, 4)`` small rigid motions in each gripper frame for one trial: rotation vector and translation
     drawn normal with ``config.trial_rotation_sigma`` (rad) and ``config.trial_position_sigma`` (m) per axis.
-    Each grasp's draw comes from a Generator seeded by the seed, the trial and the grasp's own pose, so it does
-    not depend on which other grasps are labelled with it or in which chunk."""
+    The draws come from one Generator seeded by the seed and the trial (a table of ``_TABLE_SIZE`` rows of six);
+    each grasp takes the row its pose hashes to, so a grasp's perturbation does not depend on which other
+    grasps are labelled with it or in which chunk (two grasps of 2000 share a row about 30 times)."""
+    table = np.random.default_rng([config.seed, trial]).standard_normal((_TABLE_SIZE, 6))
+    draws = table[(_pose_hash(T) >> np.uint64(48)).astype(np.int64)]  # the hash's high bits mix best
     out = np.tile(np.eye(4), (len(T), 1, 1))
-    draws = np.empty((len(T), 6))
-    for i, Ti in enumerate(T):
-        words = np.frombuffer(np.ascontiguousarray(Ti, dtype=np.float64).tobytes(), dtype=np.uint32)
-        draws[i] = np.random.default_rng([config.seed, trial, *words.tolist()]).standard_normal(6)
     out[:, :3, :3] = Rotation.from_rotvec(draws[:, :3] * config.trial_rotation_sigma).as_matrix()
     out[:, :3, 3] = draws[:, 3:] * config.trial_position_sigma
     return out

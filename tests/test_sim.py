@@ -191,3 +191,44 @@ def test_bad_device_is_a_clear_error():
 def test_config_rejects_bad_trial_settings(bad, message):
     with pytest.raises(ValueError, match=message):
         ShakeConfig(**bad)
+
+
+def test_point_selection_kernels_match_a_numpy_reference():
+    """The Warp kernels that pick each grasp's points (count, then every k-th in index order) pick exactly the
+    points a plain NumPy transform-and-mask picks, thinning and padding included."""
+    import importlib
+
+    from labels.antipodal import sample_surface
+    from labels.warp_init import init_warp
+    from scenegen import demo_asset
+
+    shake_module = importlib.import_module("sim.shake")  # the package's `shake` is the function
+    asset = demo_asset("mug", rng=np.random.default_rng(0))
+    cloud, _ = sample_surface(asset.mesh, 5000, np.random.default_rng(1))
+    rng = np.random.default_rng(2)
+    T_g_o = np.tile(np.eye(4), (40, 1, 1))
+    for T in T_g_o:
+        T[:3, :3] = trimesh.transformations.random_rotation_matrix(rng.random(3))[:3, :3]
+        T[:3, 3] = rng.normal(0.0, 0.06, 3) + [0.0, 0.0, 0.1]
+    cfg = dataclasses.replace(CFG, points=300)
+    wp = init_warp()
+    with wp.ScopedDevice("cpu"):
+        body = wp.array((cloud - asset.com).astype(np.float32), dtype=wp.vec3)
+        env_points, counts, area, radius = shake_module._select_points(cloud, body, T_g_o, panda(), cfg, float(asset.mesh.area))
+        env_points, radius = env_points.numpy(), radius.numpy()
+    lo, hi = shake_module._selection_box(panda(), cfg)
+    rows = []
+    for T in T_g_o:
+        p = cloud @ T[:3, :3].T + T[:3, 3]
+        rows.append(np.flatnonzero(((p >= lo) & (p <= hi)).all(axis=1)))
+    steps = np.array([max(1, -(-len(r) // cfg.points)) for r in rows])
+    assert steps.max() > 1 and min(len(r) for r in rows) == 0  # thinned rows and empty rows both occur
+    assert env_points.shape[1] == max(len(r[::k]) for r, k in zip(rows, steps))
+    for i, (r, k) in enumerate(zip(rows, steps)):
+        kept = r[::k]
+        assert counts[i] == len(kept)
+        np.testing.assert_array_equal(env_points[i, : len(kept)], kept)
+        assert (env_points[i, len(kept) :] == -1).all()
+        assert area[i] == pytest.approx(asset.mesh.area / len(cloud) * k)
+        expect = np.linalg.norm(cloud[kept] - asset.com, axis=1).max() if len(kept) else 0.0
+        assert radius[i] == pytest.approx(expect, abs=1e-6)
