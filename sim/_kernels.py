@@ -348,6 +348,7 @@ def _in_region(p: wp.vec3d, rz: wp.vec4d, rx: wp.vec4d, ry: wp.vec4d, lo: wp.vec
 
 @wp.func
 def _row(T: wp.mat44d, i: int):
+    """Row ``i`` of ``T``."""
     return wp.vec4d(T[i, 0], T[i, 1], T[i, 2], T[i, 3])
 
 

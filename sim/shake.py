@@ -68,7 +68,7 @@ def _selection_box(gripper: Gripper, config: ShakeConfig) -> tuple[np.ndarray, n
 
 def _select_points(
     cloud: np.ndarray, body, T_g_o: np.ndarray, gripper: Gripper, config: ShakeConfig, area: float
-):
+) -> tuple:
     """Per environment, the cloud points that can reach the fingers: those within ``config.reach`` of the
     finger region (gripper frame, at the start), at most ``config.points`` of them, evenly thinned (every
     ``ceil(n / points)``-th in index order). Two kernel launches over the environments on the current Warp
