@@ -135,20 +135,19 @@ def _run(
         env_points_wp, env_counts, area_per_point, radius = _select_points(pts, points, T_g_o, gripper, config, float(mesh.area))
         env_counts_wp = wp.array(env_counts, dtype=int)
         half = gripper.max_aperture / 2
-        # the state's initial values, in one place: the arrays are made from them and reset to them
-        f3, f2 = np.zeros((n, 3), np.float32), np.zeros((n, 2), np.float32)
+        # the state's initial values, in one place: the arrays are made from them and reset to them; a
+        # shape stands for zeros, made and reset on the device (no host array, no copy)
         initial = {
-            "x": (x0, wp.vec3), "q": (q0, wp.quat), "v": (f3, wp.vec3), "w": (f3, wp.vec3),
-            "fingers": (np.full((n, 2), half, np.float32), wp.vec2), "finger_force": (f2, wp.vec2),
-            "step_index": (np.zeros(n, np.int32), int),
-            "anchors": (np.zeros((*env_points_wp.shape, 3), np.float32), wp.vec3),
-            "closed_x": (x0, wp.vec3), "closed_q": (q0, wp.quat), "touches": (f2, wp.vec2),
-            "started": (np.zeros(n, np.int32), int), "bad": (np.zeros(n, np.int32), int),
-            "near": (np.zeros(env_points_wp.shape, np.int32), int), "near_count": (np.full(n, -1, np.int32), int),
-            "scan_x": (f3, wp.vec3), "scan_q": (np.tile(np.float32([0, 0, 0, 1]), (n, 1)), wp.quat),
-            "scan_s": (f2, wp.vec2),
+            "x": (x0, wp.vec3), "q": (q0, wp.quat), "v": (n, wp.vec3), "w": (n, wp.vec3),
+            "fingers": (np.full((n, 2), half, np.float32), wp.vec2), "finger_force": (n, wp.vec2),
+            "step_index": (n, int), "anchors": (env_points_wp.shape, wp.vec3),
+            "closed_x": (x0, wp.vec3), "closed_q": (q0, wp.quat), "touches": (n, wp.vec2),
+            "started": (n, int), "bad": (n, int),
+            "near": (env_points_wp.shape, int), "near_count": (np.full(n, -1, np.int32), int),
+            "scan_x": (n, wp.vec3), "scan_q": (np.tile(np.float32([0, 0, 0, 1]), (n, 1)), wp.quat),
+            "scan_s": (n, wp.vec2),
         }
-        st = {k: wp.array(a, dtype=d) for k, (a, d) in initial.items()}
+        st = {k: wp.array(a, dtype=d) if isinstance(a, np.ndarray) else wp.zeros(a, dtype=d) for k, (a, d) in initial.items()}
         x, q, v, w, fingers, finger_force, step_index, anchors = (st[k] for k in ("x", "q", "v", "w", "fingers", "finger_force", "step_index", "anchors"))
         closed_x, closed_q, touches, started, bad = (st[k] for k in ("closed_x", "closed_q", "touches", "started", "bad"))
         dt = config.dt
@@ -204,7 +203,10 @@ def _run(
         # to the initial state; CPU runs take the same path, so the reset is exercised by every test
         launch()
         for k, (a, _) in initial.items():
-            st[k].assign(a)
+            if isinstance(a, np.ndarray):
+                st[k].assign(a)
+            else:
+                st[k].zero_()
         if wp.get_device().is_cuda:
             with wp.ScopedCapture() as capture:
                 for _ in range(n_end):
