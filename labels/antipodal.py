@@ -4,7 +4,7 @@ For each candidate: a point on the surface (area-weighted), a line inside the fr
 inward normal, the second contact where the line leaves the mesh (ray cast with open3d's Embree scene),
 the grasp centred between the contacts at the gripper's ``tcp_depth``, with a uniform rotation about the
 line. A candidate is kept if the contacts are closer than the aperture, the open hand does not collide
-with the object (FCL, :mod:`labels.collide`) and the closing volume between the fingers holds object
+with the object (its collision model, exactly as FCL: :mod:`labels.collide`) and the closing volume between the fingers holds object
 surface points.
 """
 
@@ -158,7 +158,6 @@ def sample_antipodal(
     max_candidates = 200 * num if max_candidates is None else max_candidates
     caster = RayCaster(mesh)
     collider = collider or MeshCollider([mesh], [np.eye(4)])
-    boxes = gripper.collision_boxes()
     closing = gripper.closing_box()
     cloud, _ = sample_surface(mesh, 4000, rng)
     half_angle = np.arctan(friction)
@@ -190,7 +189,7 @@ def sample_antipodal(
         p1, d, t, angles = p1[ok], d[ok], t[ok], angles[ok]
         p2 = p1 + t[:, None] * d
         T = grasp_frames((p1 + p2) / 2, d, angles, gripper)
-        hit = collider.in_collision(boxes, T)
+        hit = collider.in_collision(gripper, T)
         rejected["collision"] += int(hit.sum())
         T, p1, p2 = T[~hit], p1[~hit], p2[~hit]
         full = points_in_box(cloud, closing, T) >= min_points_between

@@ -1,13 +1,15 @@
-"""Batched collision checks of gripper boxes against posed meshes.
+"""Batched collision checks of a gripper's hand against posed meshes.
 
-All grasps go through one Warp launch (:mod:`labels._box_mesh_kernels`, CPU): a bounding-volume tree of
-each mesh's triangles as broad phase, then an exact box-triangle separating-axis test in float64. Whatever that
-test cannot decide - a box within ``eps`` (1 micrometre) of touching a triangle - goes to python-fcl's
-box-vs-BVH test, so every answer is FCL's. Collision geometry (Warp meshes, FCL BVHs) is built once per
-:class:`MeshCollider`.
+All grasps go through one Warp launch (:mod:`labels._hand_kernels`): Warp's BVH of each scene mesh as
+broad phase, then exact float64 separating-axis tests: the hand piece's bounding box against each
+triangle found and, for the hand's surface pieces, its triangles against the triangle (through the
+piece's own Warp BVH). Whatever those tests cannot decide - within ``eps`` (1 micrometre) of touching,
+or parallel triangles - goes to python-fcl, so every answer is FCL's:
 
-Semantics are FCL's for a triangle soup: a box touches a mesh when it touches one of its triangles (a box
-wholly inside a closed mesh does not).
+- a surface piece (the ``"mesh"`` hand model) touches a mesh when one of its triangles touches one of the
+  mesh's (FCL's mesh-vs-mesh test, BVH against BVH, as ACRONYM checks its grasps);
+- a solid box (the ``"boxes"`` model, or :meth:`MeshCollider.collide_boxes`) touches a mesh when it
+  touches one of its triangles (FCL's box-vs-mesh test; a box wholly inside a closed mesh does not).
 """
 
 from __future__ import annotations
@@ -18,7 +20,9 @@ import fcl
 import numpy as np
 import trimesh
 
-__all__ = ["MeshCollider", "bvh_model", "triangle_tree"]
+from labels.gripper import Gripper
+
+__all__ = ["MeshCollider", "bvh_model"]
 
 #: Below this distance (m) from touching, FCL decides.
 EPS = 1e-6
@@ -33,129 +37,91 @@ def bvh_model(mesh: trimesh.Trimesh) -> fcl.BVHModel:
     return bvh
 
 
-def triangle_tree(mesh: trimesh.Trimesh, *, leaf_size: int = 8) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """A bounding-volume tree of the triangles (median splits of centroids along the widest axis).
-
-    Returns:
-        ``(K, 2, 3)`` node bounds (mesh frame), ``(K,)`` int first, ``(K,)`` int count, ``(F,)`` face order.
-        Node 0 is the root. An inner node has ``count == 0`` and children ``first``, ``first + 1``; a leaf
-        holds faces ``order[first:first + count]``. Every triangle lies inside each node on its path.
-    """
-    tris = np.asarray(mesh.triangles, dtype=np.float64).reshape(-1, 3, 3)
-    if len(tris) == 0:
-        raise ValueError("triangle_tree: the mesh has no faces")
-    t_lo, t_hi = tris.min(axis=1), tris.max(axis=1)
-    centroids = tris.mean(axis=1)
-    bounds, first, count, order = [None], [0], [0], []
-    todo = [(0, np.arange(len(tris)))]
-    while todo:
-        node, idx = todo.pop()
-        bounds[node] = (t_lo[idx].min(axis=0), t_hi[idx].max(axis=0))
-        if len(idx) <= leaf_size:
-            first[node], count[node] = len(order), len(idx)
-            order.extend(idx.tolist())
-            continue
-        c = centroids[idx]
-        axis = int(np.argmax(c.max(axis=0) - c.min(axis=0)))
-        idx = idx[np.argsort(c[:, axis], kind="stable")]
-        half = len(idx) // 2
-        first[node] = len(bounds)
-        bounds += [None, None]
-        first += [0, 0]
-        count += [0, 0]
-        todo += [(first[node], idx[:half]), (first[node] + 1, idx[half:])]
-    return (
-        np.asarray(bounds, dtype=np.float64).reshape(-1, 2, 3),
-        np.asarray(first, dtype=np.int32),
-        np.asarray(count, dtype=np.int32),
-        np.asarray(order, dtype=np.int64),
-    )
+def _float32_pad(vertices: np.ndarray) -> float:
+    """Padding (m) that covers float32 rounding of coordinates up to ``max |vertices|``, for BVH queries."""
+    scale = float(np.abs(vertices).max()) if len(vertices) else 0.0
+    return 1e-7 + 1e-6 * max(scale, 1e-3)
 
 
-class _WarpGeometry:
-    """The meshes as Warp arrays: one triangle tree per distinct mesh, float64 vertices, global indices."""
+class _Triangles:
+    """Meshes as Warp BVHs (one ``wp.Mesh`` per mesh) over shared float64 vertex and face arrays."""
 
-    def __init__(self, meshes: Sequence[trimesh.Trimesh], poses: np.ndarray) -> None:
-        from labels import _box_mesh_kernels
+    def __init__(self, meshes: Sequence[trimesh.Trimesh], device: str) -> None:
         from labels.warp_init import init_warp
 
         wp = init_warp()
-        self.wp, self.kernels = wp, _box_mesh_kernels
-        unique: dict[int, int] = {}
-        verts, faces, lo, hi, first, count, roots = [], [], [], [], [], [], []
-        n_verts = n_faces = n_nodes = 0
-        root_of = []
+        self.wp_meshes, ids, offsets, verts, faces = [], [], [], [], []
+        n_verts = n_faces = 0
         for mesh in meshes:
-            key = id(mesh)
-            if len(mesh.faces) == 0:  # touches nothing
-                root_of.append(-1)
+            v = np.asarray(mesh.vertices, dtype=np.float64).reshape(-1, 3)
+            f = np.asarray(mesh.faces, dtype=np.int32).reshape(-1, 3)
+            offsets.append(n_faces)
+            if len(f) == 0:  # touches nothing
+                ids.append(0)
                 continue
-            if key not in unique:
-                unique[key] = len(roots)
-                v = np.asarray(mesh.vertices, dtype=np.float64)
-                f = np.asarray(mesh.faces, dtype=np.int32)
-                bounds, fst, cnt, order = triangle_tree(mesh)
-                verts.append(v)
-                faces.append(f[order] + n_verts)
-                lo.append(bounds[:, 0])
-                hi.append(bounds[:, 1])
-                first.append(np.where(cnt > 0, fst + n_faces, fst + n_nodes))
-                count.append(cnt)
-                roots.append(n_nodes)
-                n_verts += len(v)
-                n_faces += len(f)
-                n_nodes += len(bounds)
-            root_of.append(roots[unique[key]])
-        if not roots:  # no mesh has faces: one dummy node that no query reaches
-            lo, hi, first, count = [np.zeros((1, 3))], [np.zeros((1, 3))], [np.zeros(1, np.int32)], [np.zeros(1, np.int32)]
+            wm = wp.Mesh(
+                points=wp.array(v.astype(np.float32), dtype=wp.vec3f, device=device),
+                indices=wp.array(f.reshape(-1), dtype=wp.int32, device=device),
+            )
+            self.wp_meshes.append(wm)  # keeps the BVH alive
+            ids.append(wm.id)
+            verts.append(v)
+            faces.append(f + n_verts)
+            n_verts += len(v)
+            n_faces += len(f)
+        if not verts:
             verts, faces = [np.zeros((1, 3))], [np.zeros((1, 3), np.int32)]
-        cpu = "cpu"
-        self.root = wp.array(np.asarray(root_of, dtype=np.int32), dtype=wp.int32, device=cpu)
-        self.node_lo = wp.array(np.concatenate(lo), dtype=wp.vec3d, device=cpu)
-        self.node_hi = wp.array(np.concatenate(hi), dtype=wp.vec3d, device=cpu)
-        self.node_first = wp.array(np.concatenate(first).astype(np.int32), dtype=wp.int32, device=cpu)
-        self.node_count = wp.array(np.concatenate(count), dtype=wp.int32, device=cpu)
-        self.verts = wp.array(np.concatenate(verts), dtype=wp.vec3d, device=cpu)
-        self.faces = wp.array(np.concatenate(faces), dtype=wp.vec3i, device=cpu)
-        self.T_mesh_world = wp.array(np.linalg.inv(poses), dtype=wp.mat44d, device=cpu)
+        all_verts = np.concatenate(verts)
+        self.pad = _float32_pad(all_verts)
+        self.ids = wp.array(np.asarray(ids, dtype=np.uint64), dtype=wp.uint64, device=device)
+        self.offsets = wp.array(np.asarray(offsets, dtype=np.int32), dtype=wp.int32, device=device)
+        self.verts = wp.array(all_verts, dtype=wp.vec3d, device=device)
+        self.faces = wp.array(np.concatenate(faces).astype(np.int32), dtype=wp.vec3i, device=device)
 
-    def status(self, boxes: np.ndarray, T_world_gripper: np.ndarray, exclude: np.ndarray, stop_at_first: bool) -> np.ndarray:
-        """``(N, B, M)`` int8: OVERLAP / UNDECIDED / SEPARATED per (grasp, box, mesh)."""
-        wp, k = self.wp, self.kernels
-        n, nb, nm = len(T_world_gripper), len(boxes), self.root.shape[0]
-        out = wp.zeros((n, nb, nm), dtype=wp.int8, device="cpu")
-        wp.launch(
-            k.boxes_vs_meshes,
-            dim=n,
-            inputs=[
-                wp.array(T_world_gripper, dtype=wp.mat44d, device="cpu"),
-                wp.array(exclude.astype(np.int32), dtype=wp.int32, device="cpu"),
-                wp.array((boxes[:, 0] + boxes[:, 1]) / 2, dtype=wp.vec3d, device="cpu"),
-                wp.array((boxes[:, 1] - boxes[:, 0]) / 2, dtype=wp.vec3d, device="cpu"),
-                self.T_mesh_world,
-                self.root,
-                self.node_lo,
-                self.node_hi,
-                self.node_first,
-                self.node_count,
-                self.verts,
-                self.faces,
-                wp.float64(EPS),
-                int(stop_at_first),
-                out,
-            ],
-            device="cpu",
-        )
-        return out.numpy()
+
+class _Hand:
+    """A hand as kernel input: P pieces (solid boxes or closed surfaces), gripper frame, and their FCL shapes."""
+
+    def __init__(self, pieces: Sequence[trimesh.Trimesh], solid: bool, device: str) -> None:
+        from labels import _hand_kernels
+        from labels.warp_init import init_warp
+
+        wp = init_warp()
+        self.pieces = list(pieces)
+        self.solid = solid
+        lo = np.array([p.bounds[0] for p in self.pieces])
+        hi = np.array([p.bounds[1] for p in self.pieces])
+        self.centres, self.halves = (lo + hi) / 2, (hi - lo) / 2
+        self.triangles = _Triangles([trimesh.Trimesh() if solid else p for p in self.pieces], device)
+        s = _hand_kernels.HandPieces()
+        s.solid = wp.array(np.full(len(self.pieces), int(solid), dtype=np.int32), dtype=wp.int32, device=device)
+        s.centre = wp.array(self.centres, dtype=wp.vec3d, device=device)
+        s.half = wp.array(self.halves, dtype=wp.vec3d, device=device)
+        s.bvh, s.face_offset = self.triangles.ids, self.triangles.offsets
+        s.verts, s.faces = self.triangles.verts, self.triangles.faces
+        s.pad = wp.float64(self.triangles.pad + EPS)
+        self.struct = s
+        self._fcl: list | None = None
+
+    def fcl_object(self, k: int, T_world_gripper: np.ndarray) -> fcl.CollisionObject:
+        """Piece ``k`` at ``T_world_gripper`` as an FCL object (a box, or a BVH of its surface)."""
+        if self._fcl is None:
+            self._fcl = [fcl.Box(*(2 * h)) for h in self.halves] if self.solid else [bvh_model(p) for p in self.pieces]
+        R, t = T_world_gripper[:3, :3], T_world_gripper[:3, 3]
+        if self.solid:
+            return fcl.CollisionObject(self._fcl[k], fcl.Transform(R, R @ self.centres[k] + t))
+        return fcl.CollisionObject(self._fcl[k], fcl.Transform(R, t))
 
 
 class MeshCollider:
-    """Collision geometry of M posed meshes, for many box queries.
+    """Collision geometry of M posed meshes, for many gripper queries.
 
     Args:
         meshes: M meshes, each in its own frame (m). The same mesh object given twice is stored once.
         poses: M ``(4, 4)`` poses ``T_world_mesh``.
         bvhs: optional prebuilt FCL BVHs (one per mesh, e.g. cached per asset), so that nothing is rebuilt.
+        device: the Warp device of the batched test (``"cpu"``, ``"cuda"``, ``"cuda:0"``); the answers
+            are the same on every device.
     """
 
     def __init__(
@@ -164,6 +130,7 @@ class MeshCollider:
         poses: Sequence[np.ndarray] | np.ndarray,
         *,
         bvhs: Sequence[fcl.BVHModel] | None = None,
+        device: str = "cpu",
     ) -> None:
         poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
         if len(poses) != len(meshes):
@@ -171,12 +138,14 @@ class MeshCollider:
         if not np.isfinite(poses).all():
             raise ValueError(f"mesh poses {np.flatnonzero(~np.isfinite(poses).all(axis=(1, 2))).tolist()} are not finite")
         self.poses = poses
+        self.device = device
         self._meshes = list(meshes)
         self._bvhs = None if bvhs is None else list(bvhs)
         self._objects: list[fcl.CollisionObject] | None = None
-        self._warp: _WarpGeometry | None = None
+        self._scene = None
+        self._hands: dict = {}
         self._request = fcl.CollisionRequest()
-        #: how many FCL box-vs-mesh calls the last query needed (the undecided triples)
+        #: how many FCL calls the last query needed (its undecided (grasp, piece, mesh) triples)
         self.fcl_calls = 0
 
     def __len__(self) -> int:
@@ -190,43 +159,89 @@ class MeshCollider:
             self._objects = [fcl.CollisionObject(b, fcl.Transform(p[:3, :3], p[:3, 3])) for b, p in zip(bvhs, self.poses)]
         return self._objects
 
-    def collide_boxes(
+    def collide(
         self,
-        boxes: np.ndarray,
+        gripper: Gripper,
         T_world_gripper: np.ndarray,
         *,
         exclude: np.ndarray | None = None,
+        opening: float | None = None,
     ) -> np.ndarray:
-        """Which gripper poses put a box in contact with which mesh.
+        """Which gripper poses put the hand in contact with which mesh.
 
         Args:
-            boxes: ``(B, 2, 3)`` min/max box corners in the gripper frame (m).
+            gripper: the hand, checked with its collision model (``gripper.collision``).
             T_world_gripper: ``(N, 4, 4)`` gripper poses.
             exclude: optional ``(N,)`` int, a mesh index to ignore for each grasp (-1: none), e.g. the
                 object the grasp belongs to.
+            opening: finger opening (m); default fully open (the pre-grasp).
 
         Returns:
-            ``(N, M)`` bool: grasp n's gripper touches or penetrates mesh m (FCL's answer).
+            ``(N, M)`` bool: grasp n's hand touches or penetrates mesh m (FCL's answer).
         """
-        return self._collide(boxes, T_world_gripper, exclude, stop_at_first=False)
+        return self._collide(self._hand_of(gripper, opening), T_world_gripper, exclude, stop_at_first=False)
 
     def in_collision(
         self,
-        boxes: np.ndarray,
+        gripper: Gripper,
         T_world_gripper: np.ndarray,
         *,
         exclude: np.ndarray | None = None,
+        opening: float | None = None,
     ) -> np.ndarray:
-        """``(N,)`` bool: grasp n's gripper touches any mesh (but its excluded one).
+        """``(N,)`` bool: grasp n's hand touches any mesh (but its excluded one).
 
-        Same as ``collide_boxes(...).any(axis=1)``, faster: a grasp is not tested further once it hits.
+        Same as ``collide(...).any(axis=1)``, faster: a grasp is not tested further once it hits.
         """
-        return self._collide(boxes, T_world_gripper, exclude, stop_at_first=True).any(axis=1)
+        hand = self._hand_of(gripper, opening)
+        return self._collide(hand, T_world_gripper, exclude, stop_at_first=True).any(axis=1)
 
-    def _collide(self, boxes, T_world_gripper, exclude, *, stop_at_first: bool) -> np.ndarray:
-        from labels._box_mesh_kernels import OVERLAP, UNDECIDED
-
+    def collide_boxes(self, boxes: np.ndarray, T_world_gripper: np.ndarray, *, exclude: np.ndarray | None = None) -> np.ndarray:
+        """``(N, M)`` bool for solid boxes ``(B, 2, 3)`` (min/max corners, gripper frame) as the hand."""
         boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 2, 3)
+        key = ("boxes", boxes.tobytes())
+        if key not in self._hands:
+            pieces = []
+            for lo, hi in boxes:
+                box = trimesh.creation.box(extents=hi - lo)
+                box.apply_translation((lo + hi) / 2)
+                pieces.append(box)
+            self._hands[key] = _Hand(pieces, True, self.device)
+        return self._collide(self._hands[key], T_world_gripper, exclude, stop_at_first=False)
+
+    def _hand_of(self, gripper: Gripper, opening: float | None) -> _Hand:
+        key = (gripper.name, gripper.collision, opening, id(gripper))
+        if key not in self._hands:
+            self._hands[key] = _Hand(gripper.collision_pieces(opening), gripper.collision == "boxes", self.device)
+        return self._hands[key]
+
+    def _scene_struct(self):
+        if self._scene is None:
+            from labels import _hand_kernels
+            from labels.warp_init import init_warp
+
+            wp = init_warp()
+            unique: dict[int, int] = {}
+            distinct, index = [], []
+            for mesh in self._meshes:
+                if id(mesh) not in unique:
+                    unique[id(mesh)] = len(distinct)
+                    distinct.append(mesh)
+                index.append(unique[id(mesh)])
+            tris = _Triangles(distinct, self.device)
+            ids, offsets = tris.ids.numpy()[index], tris.offsets.numpy()[index]
+            s = _hand_kernels.SceneMeshes()
+            s.bvh = wp.array(ids, dtype=wp.uint64, device=self.device)
+            s.face_offset = wp.array(offsets, dtype=wp.int32, device=self.device)
+            s.T_mesh_world = wp.array(np.linalg.inv(self.poses), dtype=wp.mat44d, device=self.device)
+            s.verts, s.faces, s.pad = tris.verts, tris.faces, wp.float64(tris.pad)
+            self._scene = (tris, s)
+        return self._scene[1]
+
+    def _collide(self, hand: _Hand, T_world_gripper, exclude, *, stop_at_first: bool) -> np.ndarray:
+        from labels import _hand_kernels as k
+        from labels.warp_init import init_warp
+
         T_world_gripper = np.ascontiguousarray(np.asarray(T_world_gripper, dtype=np.float64).reshape(-1, 4, 4))
         n = len(T_world_gripper)
         exclude = np.full(n, -1, dtype=np.int64) if exclude is None else np.asarray(exclude, dtype=np.int64).reshape(n)
@@ -235,26 +250,37 @@ class MeshCollider:
         bad = ~np.isfinite(T_world_gripper).all(axis=(1, 2))
         if bad.any():
             raise ValueError(f"{int(bad.sum())} gripper poses are not finite (first: index {int(np.flatnonzero(bad)[0])})")
-        if self._warp is None:
-            self._warp = _WarpGeometry(self._meshes, self.poses)
-        status = self._warp.status(boxes, T_world_gripper, exclude, stop_at_first)
-        hit = (status == OVERLAP).any(axis=1)
-        # FCL for the triples the separating-axis test left undecided (within EPS of touching)
-        undecided = (status == UNDECIDED) & ~hit[:, None, :]
+        wp = init_warp()
+        scene = self._scene_struct()
+        dev = self.device
+        status = wp.zeros((n, len(hand.pieces), len(self)), dtype=wp.int8, device=dev)
+        wp.launch(
+            k.hand_vs_meshes,
+            dim=n,
+            inputs=[
+                wp.array(T_world_gripper, dtype=wp.mat44d, device=dev),
+                wp.array(exclude.astype(np.int32), dtype=wp.int32, device=dev),
+                hand.struct,
+                scene,
+                wp.float64(EPS),
+                int(stop_at_first),
+                status,
+            ],
+            device=dev,
+        )
+        status = status.numpy()
+        hit = (status == k.OVERLAP).any(axis=1)
+        # FCL for the triples the separating-axis tests left undecided
+        undecided = (status == k.UNDECIDED) & ~hit[:, None, :]
         if stop_at_first:
             undecided &= ~hit.any(axis=1)[:, None, None]
         self.fcl_calls = 0
         if undecided.any():
-            sizes = boxes[:, 1] - boxes[:, 0]
-            shapes = [fcl.Box(*s) for s in sizes]
-            centres = (boxes[:, 0] + boxes[:, 1]) / 2
             result = fcl.CollisionResult()
-            for i, b, m in zip(*np.nonzero(undecided)):
+            for i, p, m in zip(*np.nonzero(undecided)):
                 if hit[i, m] or (stop_at_first and hit[i].any()):
                     continue
-                R, t = T_world_gripper[i, :3, :3], T_world_gripper[i, :3, 3]
-                box = fcl.CollisionObject(shapes[b], fcl.Transform(R, R @ centres[b] + t))
                 self.fcl_calls += 1
-                if fcl.collide(box, self.fcl_objects[m], self._request, result):
+                if fcl.collide(hand.fcl_object(p, T_world_gripper[i]), self.fcl_objects[m], self._request, result):
                     hit[i, m] = True
         return hit

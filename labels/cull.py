@@ -20,12 +20,13 @@ def collision_free_grasps(
 ) -> list[np.ndarray]:
     """Which grasps are free of every mesh but their own object's.
 
-    All grasps of all objects go through one batched test (:class:`MeshCollider`: a bounding-volume
-    tree and an exact box-triangle test in one Warp launch) and FCL only where that cannot decide (within
-    a micrometre of touching), so the result equals checking each grasp alone with FCL.
+    All grasps of all objects go through one batched test (:class:`MeshCollider`: Warp BVHs and exact
+    separating-axis tests in one launch) and FCL only where that cannot decide (within a micrometre of
+    touching), so the result equals checking each grasp alone with FCL: mesh against mesh for the
+    ``"mesh"`` hand model, boxes against mesh for ``"boxes"``.
 
     Args:
-        gripper: the gripper, checked fully open (the pre-grasp).
+        gripper: the gripper, checked fully open (the pre-grasp) with its collision model.
         collider: the scene's meshes, world frame (supports included).
         T_world_grasps: per object, ``(N_k, 4, 4)`` world-frame grasps.
         owners: per object, its mesh index in ``collider`` (its own mesh is ignored).
@@ -38,5 +39,5 @@ def collision_free_grasps(
         return [np.ones(0, dtype=bool) for _ in counts]
     T_all = np.concatenate([np.asarray(T, dtype=np.float64).reshape(-1, 4, 4) for T in T_world_grasps])
     exclude = np.repeat(np.asarray(owners, dtype=np.int64), counts)
-    free = ~collider.in_collision(gripper.collision_boxes(), T_all, exclude=exclude)
+    free = ~collider.in_collision(gripper, T_all, exclude=exclude)
     return np.split(free, np.cumsum(counts)[:-1])
