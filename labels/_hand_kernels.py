@@ -2,14 +2,19 @@
 
 One thread per grasp tests each piece of the hand against each scene mesh:
 
-1. broad phase: Warp's own BVH of the scene mesh (``wp.mesh_query_aabb``) with the piece's bounding box
-   (an oriented box in the gripper frame, queried as its axis-aligned bound in the mesh frame, padded
-   for the BVH's float32 bounds);
-2. the oriented box against each triangle found (separating axes, float64);
+1. broad phase: a bounding-volume tree of the scene mesh's triangles (float64 axis-aligned node boxes in
+   the mesh frame, :func:`labels.collide.triangle_tree`), each node tested against the piece's bounding
+   box (an oriented box in the gripper frame) on the 6 face axes of both;
+2. the oriented box against each triangle of the leaves reached (separating axes, float64);
 3. for a surface piece (a closed mesh, FCL's mesh-vs-mesh semantics: two meshes collide when two of
-   their triangles intersect), the piece's own Warp BVH with the triangle's bounds, then an exact
+   their triangles intersect), the piece's own tree with the triangle's bounds, then an exact
    triangle-triangle separating-axis test (float64) with the piece's triangles found. A solid piece (a
    box, FCL's box-vs-mesh semantics) stops at step 2.
+
+Warp's ``wp.Mesh`` BVH (``wp.mesh_query_aabb``) was the first broad phase: it gave 112,000 grasps/s on
+the box model and 56,000 on the mesh model (``bench_cull.py``'s scene, 2 CPU cores) against 500,000 for
+this tree, because its axis-aligned query of a rotated hand box reaches many more triangles and its
+bounds are float32 (queries need padding).
 
 Every test classifies as SEPARATED (a gap above ``eps`` on some axis), OVERLAP (an overlap deeper than
 ``eps`` on every axis) or UNDECIDED (within ``eps`` of touching, or parallel triangles whose in-plane
@@ -29,33 +34,46 @@ UNDECIDED = 2
 
 
 @wp.struct
-class SceneMeshes:
-    """The scene's M meshes. ``bvh[m]`` is a ``wp.Mesh`` id in mesh m's frame (0: a mesh with no faces);
-    ``faces`` index ``verts`` globally and mesh m's faces start at ``face_offset[m]``; ``pad`` (m) widens
-    every query for the float32 bounds of Warp's BVH."""
+class Trees:
+    """Triangle trees of several meshes in shared arrays. ``root[k]`` is mesh k's root node (-1: no
+    faces). A node has float64 bounds ``lo``/``hi`` and either ``count = 0`` (children ``first`` and
+    ``first + 1``) or ``count`` faces from ``first``; ``faces`` index ``verts``."""
 
-    bvh: wp.array(dtype=wp.uint64)
-    T_mesh_world: wp.array(dtype=wp.mat44d)
-    face_offset: wp.array(dtype=wp.int32)
+    root: wp.array(dtype=wp.int32)
+    lo: wp.array(dtype=wp.vec3d)
+    hi: wp.array(dtype=wp.vec3d)
+    first: wp.array(dtype=wp.int32)
+    count: wp.array(dtype=wp.int32)
     verts: wp.array(dtype=wp.vec3d)
     faces: wp.array(dtype=wp.vec3i)
-    pad: wp.float64
 
 
 @wp.struct
 class HandPieces:
     """The hand's P pieces in the gripper frame: each with its bounding box (``centre``, ``half``) and,
-    unless ``solid[p]`` (the box itself is the piece), a closed surface: ``bvh[p]`` a ``wp.Mesh`` id with
-    faces from ``face_offset[p]`` into the global ``faces``/``verts``."""
+    unless ``solid[p]`` (the box itself is the piece), a closed surface: tree ``p`` of ``trees``. A convex
+    surface piece also has ``plane_count[p] > 0`` face planes from ``plane_first[p]``: ``(n, d)`` with
+    unit outward ``n``, inside where ``n . x <= d``, and an axis-aligned box inside it (``inner_centre``,
+    ``inner_half``; zero half-sizes for none): scene geometry deep inside that box cannot meet the surface.
+    Its grid of cubic cells (``grid_origin``, ``grid_cell`` m, ``grid_dims``; cell ``(i, j, k)`` at
+    ``grid[grid_offset[p] + (i * ny + j) * nz + k]``) says per cell CELL_IN (every point deeper than
+    ``eps`` inside), CELL_NEAR (near the surface) or, for a cell whose every point lies beyond one face
+    plane by more than ``eps``, that plane's index (counted from ``plane_first[p]``)."""
 
     solid: wp.array(dtype=wp.int32)
     centre: wp.array(dtype=wp.vec3d)
     half: wp.array(dtype=wp.vec3d)
-    bvh: wp.array(dtype=wp.uint64)
-    face_offset: wp.array(dtype=wp.int32)
-    verts: wp.array(dtype=wp.vec3d)
-    faces: wp.array(dtype=wp.vec3i)
-    pad: wp.float64
+    trees: Trees
+    plane_first: wp.array(dtype=wp.int32)
+    plane_count: wp.array(dtype=wp.int32)
+    planes: wp.array(dtype=wp.vec4d)
+    inner_centre: wp.array(dtype=wp.vec3d)
+    inner_half: wp.array(dtype=wp.vec3d)
+    grid_origin: wp.array(dtype=wp.vec3d)
+    grid_cell: wp.array(dtype=wp.float64)
+    grid_dims: wp.array(dtype=wp.vec3i)
+    grid_offset: wp.array(dtype=wp.int32)
+    grid: wp.array(dtype=wp.int16)
 
 
 @wp.func
@@ -187,37 +205,163 @@ def triangle_triangle(
 
 
 @wp.func
-def _lower32(v: wp.vec3d, pad: wp.float64) -> wp.vec3f:
-    return wp.vec3f(wp.float32(v[0] - pad), wp.float32(v[1] - pad), wp.float32(v[2] - pad))
+def box_node_apart(
+    c: wp.vec3d, R: wp.mat33d, h: wp.vec3d, ext: wp.vec3d, lo: wp.vec3d, hi: wp.vec3d, eps: wp.float64
+) -> bool:
+    """True if the oriented box (centre ``c``, rotation ``R`` box-to-mesh, half-sizes ``h``, axis-aligned
+    half-extent ``ext``) is farther than ``eps`` from the axis-aligned node box ``[lo, hi]`` on one of the
+    6 face axes (a sufficient condition for separation)."""
+    cl = (lo + hi) * wp.float64(0.5)
+    el = (hi - lo) * wp.float64(0.5)
+    d = cl - c
+    for i in range(3):
+        if wp.abs(d[i]) > el[i] + ext[i] + eps:
+            return True
+    for j in range(3):
+        dj = d[0] * R[0, j] + d[1] * R[1, j] + d[2] * R[2, j]
+        rj = el[0] * wp.abs(R[0, j]) + el[1] * wp.abs(R[1, j]) + el[2] * wp.abs(R[2, j])
+        if wp.abs(dj) > h[j] + rj + eps:
+            return True
+    return False
 
 
 @wp.func
-def _upper32(v: wp.vec3d, pad: wp.float64) -> wp.vec3f:
-    return wp.vec3f(wp.float32(v[0] + pad), wp.float32(v[1] + pad), wp.float32(v[2] + pad))
-
-
-@wp.func
-def triangle_vs_surface(hand: HandPieces, p: int, a: wp.vec3d, b: wp.vec3d, c: wp.vec3d, eps: wp.float64) -> int:
-    """A triangle (gripper frame) against the surface of hand piece ``p``: the worst of its triangle pairs."""
+def triangle_vs_surface(trees: Trees, k: int, a: wp.vec3d, b: wp.vec3d, c: wp.vec3d, eps: wp.float64) -> int:
+    """A triangle against the surface of mesh ``k`` of ``trees`` (same frame): the worst of its triangle pairs."""
     lo = wp.min(a, wp.min(b, c))
     hi = wp.max(a, wp.max(b, c))
-    query = wp.mesh_query_aabb(hand.bvh[p], _lower32(lo, hand.pad), _upper32(hi, hand.pad))
-    f = int(0)
+    # the triangle's plane prunes nodes too (a node wholly on one side holds no crossing triangle)
+    nt = wp.cross(b - a, c - a)
+    lt = wp.length(nt)
+    use_plane = lt > wp.float64(1.0e-20)
+    if use_plane:
+        nt = nt / lt
+    dt = wp.dot(nt, a)
     result = int(SEPARATED)
-    first = hand.face_offset[p]
-    while wp.mesh_query_aabb_next(query, f):
-        tri = hand.faces[first + f]
-        r = triangle_triangle(a, b, c, hand.verts[tri[0]], hand.verts[tri[1]], hand.verts[tri[2]], eps)
-        if r == OVERLAP:
-            return OVERLAP
-        if r == UNDECIDED:
-            result = UNDECIDED
+    stack = wp.vector(length=64, dtype=wp.int32)
+    stack[0] = trees.root[k]
+    sp = int(1)
+    while sp > 0:
+        sp -= 1
+        node = stack[sp]
+        nlo = trees.lo[node]
+        nhi = trees.hi[node]
+        if (
+            nlo[0] > hi[0] + eps or nlo[1] > hi[1] + eps or nlo[2] > hi[2] + eps
+            or nhi[0] < lo[0] - eps or nhi[1] < lo[1] - eps or nhi[2] < lo[2] - eps
+        ):
+            continue
+        if use_plane:
+            nc = (nlo + nhi) * wp.float64(0.5)
+            ne = (nhi - nlo) * wp.float64(0.5)
+            rad = ne[0] * wp.abs(nt[0]) + ne[1] * wp.abs(nt[1]) + ne[2] * wp.abs(nt[2])
+            if wp.abs(wp.dot(nt, nc) - dt) > rad + wp.float64(2.0) * eps:
+                continue
+        count = trees.count[node]
+        first = trees.first[node]
+        if count == 0:
+            stack[sp] = first
+            stack[sp + 1] = first + 1
+            sp += 2
+            continue
+        for f_i in range(first, first + count):
+            f = trees.faces[f_i]
+            r = triangle_triangle(a, b, c, trees.verts[f[0]], trees.verts[f[1]], trees.verts[f[2]], eps)
+            if r == OVERLAP:
+                return OVERLAP
+            if r == UNDECIDED:
+                result = UNDECIDED
     return result
 
 
 @wp.func
+def _side(g: wp.vec3d, eps: wp.float64) -> int:
+    """Per-vertex worst plane distances ``g`` -> 1 if some vertex is farther than ``eps`` outside, and
+    -1 if one is deeper than ``eps`` inside, packed as ``2 * outside + inside``."""
+    out = int(0)
+    ins = int(0)
+    for k in range(3):
+        if g[k] > eps:
+            out = 1
+        if g[k] < -eps:
+            ins = 1
+    return 2 * out + ins
+
+
+CELL_IN = -1
+CELL_NEAR = -2
+
+
+@wp.func
+def _cell(hand: HandPieces, p: int, v: wp.vec3d) -> int:
+    """CELL_IN, CELL_NEAR or a separating plane's index for a point (gripper frame) in piece ``p``'s grid;
+    CELL_NEAR outside the grid (the caller then uses the planes)."""
+    q = (v - hand.grid_origin[p]) / hand.grid_cell[p]
+    dims = hand.grid_dims[p]
+    i = int(wp.floor(q[0]))
+    j = int(wp.floor(q[1]))
+    k = int(wp.floor(q[2]))
+    if i < 0 or j < 0 or k < 0 or i >= dims[0] or j >= dims[1] or k >= dims[2]:
+        return CELL_NEAR
+    return int(hand.grid[hand.grid_offset[p] + (i * dims[1] + j) * dims[2] + k])
+
+
+@wp.func
+def _beyond(q: wp.vec4d, v: wp.vec3d, eps: wp.float64) -> bool:
+    """``v`` lies farther than ``eps`` outside the plane ``q = (n, d)``."""
+    return q[0] * v[0] + q[1] * v[1] + q[2] * v[2] - q[3] > eps
+
+
+@wp.func
+def _in_box(v: wp.vec3d, h: wp.vec3d) -> bool:
+    return wp.abs(v[0]) < h[0] and wp.abs(v[1]) < h[1] and wp.abs(v[2]) < h[2]
+
+
+@wp.func
+def triangle_vs_piece(hand: HandPieces, p: int, a: wp.vec3d, b: wp.vec3d, c: wp.vec3d, eps: wp.float64) -> int:
+    """A triangle (gripper frame) against the surface of piece ``p``.
+
+    For a convex piece the vertices decide first, by its grid and then by its face planes: all three
+    deeper than ``eps`` inside, the triangle cannot meet the surface (SEPARATED); one deep inside and one
+    far outside, it crosses it (OVERLAP); all three beyond one plane, it is SEPARATED. Otherwise the
+    triangle pairs decide.
+    """
+    count = hand.plane_count[p]
+    if count > 0:
+        # the grid first: all three deep inside cannot meet the surface, one inside and one outside
+        # crosses it, all three beyond one cell's separating plane are apart
+        first = hand.plane_first[p]
+        ga = _cell(hand, p, a)
+        gb = _cell(hand, p, b)
+        gc = _cell(hand, p, c)
+        if ga == CELL_IN and gb == CELL_IN and gc == CELL_IN:
+            return SEPARATED
+        if (ga == CELL_IN or gb == CELL_IN or gc == CELL_IN) and (ga >= 0 or gb >= 0 or gc >= 0):
+            return OVERLAP
+        if ga >= 0 and _beyond(hand.planes[first + ga], b, eps) and _beyond(hand.planes[first + ga], c, eps):
+            return SEPARATED
+        if gb >= 0 and _beyond(hand.planes[first + gb], a, eps) and _beyond(hand.planes[first + gb], c, eps):
+            return SEPARATED
+        if gc >= 0 and _beyond(hand.planes[first + gc], a, eps) and _beyond(hand.planes[first + gc], b, eps):
+            return SEPARATED
+        worst = wp.vec3d(wp.float64(-1.0e30), wp.float64(-1.0e30), wp.float64(-1.0e30))
+        for k in range(first, first + count):
+            q = hand.planes[k]
+            n = wp.vec3d(q[0], q[1], q[2])
+            g = wp.vec3d(wp.dot(n, a) - q[3], wp.dot(n, b) - q[3], wp.dot(n, c) - q[3])
+            if wp.min(g[0], wp.min(g[1], g[2])) > eps:
+                return SEPARATED
+            worst = wp.max(worst, g)
+        if wp.max(worst[0], wp.max(worst[1], worst[2])) < -eps:
+            return SEPARATED
+        if _side(worst, eps) == 3:
+            return OVERLAP
+    return triangle_vs_surface(hand.trees, p, a, b, c, eps)
+
+
+@wp.func
 def piece_vs_mesh(
-    hand: HandPieces, p: int, scene: SceneMeshes, m: int, R: wp.mat33d, t: wp.vec3d, eps: wp.float64
+    hand: HandPieces, p: int, scene: Trees, m: int, R: wp.mat33d, t: wp.vec3d, eps: wp.float64
 ) -> int:
     """Hand piece ``p`` against scene mesh ``m``; ``R``, ``t``: the gripper pose in mesh m's frame."""
     h = hand.half[p]
@@ -228,28 +372,55 @@ def piece_vs_mesh(
         h[0] * wp.abs(R[1, 0]) + h[1] * wp.abs(R[1, 1]) + h[2] * wp.abs(R[1, 2]),
         h[0] * wp.abs(R[2, 0]) + h[1] * wp.abs(R[2, 1]) + h[2] * wp.abs(R[2, 2]),
     )
-    pad = scene.pad + eps
-    query = wp.mesh_query_aabb(scene.bvh[m], _lower32(c - ext, pad), _upper32(c + ext, pad))
     Rt = wp.transpose(R)
-    first = scene.face_offset[m]
     solid = hand.solid[p] != 0
+    ic = hand.inner_centre[p]
+    ih = hand.inner_half[p] - wp.vec3d(eps, eps, eps)
+    inner = (not solid) and hand.plane_count[p] > 0 and ih[0] > wp.float64(0.0) and ih[1] > wp.float64(0.0) and ih[2] > wp.float64(0.0)
     result = int(SEPARATED)
-    f = int(0)
-    while wp.mesh_query_aabb_next(query, f):
-        tri = scene.faces[first + f]
-        # the triangle in the gripper frame
-        a = Rt * (scene.verts[tri[0]] - t)
-        b = Rt * (scene.verts[tri[1]] - t)
-        d = Rt * (scene.verts[tri[2]] - t)
-        r = box_triangle(a - hc, b - hc, d - hc, h, eps)
-        if r == SEPARATED:
+    stack = wp.vector(length=64, dtype=wp.int32)
+    stack[0] = scene.root[m]
+    sp = int(1)
+    while sp > 0:
+        sp -= 1
+        node = stack[sp]
+        nlo = scene.lo[node]
+        nhi = scene.hi[node]
+        if box_node_apart(c, R, h, ext, nlo, nhi, eps):
             continue
-        if not solid:
-            r = triangle_vs_surface(hand, p, a, b, d, eps)
-        if r == OVERLAP:
-            return OVERLAP
-        if r == UNDECIDED:
-            result = UNDECIDED
+        if inner:
+            # a node wholly inside the piece's inner box holds no triangle that meets its surface
+            el = (nhi - nlo) * wp.float64(0.5)
+            cg = Rt * ((nlo + nhi) * wp.float64(0.5) - t) - ic
+            eg = wp.vec3d(
+                el[0] * wp.abs(Rt[0, 0]) + el[1] * wp.abs(Rt[0, 1]) + el[2] * wp.abs(Rt[0, 2]),
+                el[0] * wp.abs(Rt[1, 0]) + el[1] * wp.abs(Rt[1, 1]) + el[2] * wp.abs(Rt[1, 2]),
+                el[0] * wp.abs(Rt[2, 0]) + el[1] * wp.abs(Rt[2, 1]) + el[2] * wp.abs(Rt[2, 2]),
+            )
+            if wp.abs(cg[0]) + eg[0] < ih[0] and wp.abs(cg[1]) + eg[1] < ih[1] and wp.abs(cg[2]) + eg[2] < ih[2]:
+                continue
+        count = scene.count[node]
+        first = scene.first[node]
+        if count == 0:
+            stack[sp] = first
+            stack[sp + 1] = first + 1
+            sp += 2
+            continue
+        for f_i in range(first, first + count):
+            f = scene.faces[f_i]
+            # the triangle in the gripper frame
+            a = Rt * (scene.verts[f[0]] - t)
+            b = Rt * (scene.verts[f[1]] - t)
+            d = Rt * (scene.verts[f[2]] - t)
+            r = box_triangle(a - hc, b - hc, d - hc, h, eps)
+            if r == SEPARATED:
+                continue
+            if not solid:
+                r = triangle_vs_piece(hand, p, a, b, d, eps)
+            if r == OVERLAP:
+                return OVERLAP
+            if r == UNDECIDED:
+                result = UNDECIDED
     return result
 
 
@@ -258,22 +429,23 @@ def hand_vs_meshes(
     T_world_gripper: wp.array(dtype=wp.mat44d),
     exclude: wp.array(dtype=wp.int32),
     hand: HandPieces,
-    scene: SceneMeshes,
+    scene: Trees,
+    T_mesh_world: wp.array(dtype=wp.mat44d),
     eps: wp.float64,
     stop_at_first: int,
     status: wp.array3d(dtype=wp.int8),
 ):
     """Per grasp n, ``status[n, p, m]``: OVERLAP if hand piece p touches mesh m, UNDECIDED if within eps.
 
-    Shapes: ``T_world_gripper`` (N,), ``exclude`` (N,) (a mesh index to skip, -1 none), ``status``
-    (N, P, M), zero-initialised. With ``stop_at_first`` a grasp stops at its first overlap.
+    Shapes: ``T_world_gripper`` (N,), ``exclude`` (N,) (a mesh index to skip, -1 none), ``T_mesh_world``
+    (M,), ``status`` (N, P, M), zero-initialised. With ``stop_at_first`` a grasp stops at its first overlap.
     """
     n = wp.tid()
     Tg = T_world_gripper[n]
-    for m in range(scene.bvh.shape[0]):
-        if exclude[n] == m or scene.bvh[m] == wp.uint64(0):
+    for m in range(scene.root.shape[0]):
+        if exclude[n] == m or scene.root[m] < 0:
             continue
-        T = scene.T_mesh_world[m] * Tg
+        T = T_mesh_world[m] * Tg
         R = wp.mat33d(T[0, 0], T[0, 1], T[0, 2], T[1, 0], T[1, 1], T[1, 2], T[2, 0], T[2, 1], T[2, 2])
         t = wp.vec3d(T[0, 3], T[1, 3], T[2, 3])
         for p in range(hand.solid.shape[0]):

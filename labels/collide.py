@@ -1,9 +1,9 @@
 """Batched collision checks of a gripper's hand against posed meshes.
 
-All grasps go through one Warp launch (:mod:`labels._hand_kernels`): Warp's BVH of each scene mesh as
-broad phase, then exact float64 separating-axis tests: the hand piece's bounding box against each
-triangle found and, for the hand's surface pieces, its triangles against the triangle (through the
-piece's own Warp BVH). Whatever those tests cannot decide - within ``eps`` (1 micrometre) of touching,
+All grasps go through one Warp launch (:mod:`labels._hand_kernels`): a bounding-volume tree of each
+scene mesh's triangles as broad phase, then exact float64 separating-axis tests: the hand piece's
+bounding box against each triangle found and, for the hand's surface pieces, its triangles against the
+triangle (through the piece's own tree). Whatever those tests cannot decide - within ``eps`` (1 micrometre) of touching,
 or parallel triangles - goes to python-fcl, so every answer is FCL's:
 
 - a surface piece (the ``"mesh"`` hand model) touches a mesh when one of its triangles touches one of the
@@ -14,7 +14,9 @@ or parallel triangles - goes to python-fcl, so every answer is FCL's:
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 
 import fcl
 import numpy as np
@@ -22,7 +24,7 @@ import trimesh
 
 from labels.gripper import Gripper
 
-__all__ = ["MeshCollider", "bvh_model"]
+__all__ = ["MeshCollider", "bvh_model", "triangle_tree"]
 
 #: Below this distance (m) from touching, FCL decides.
 EPS = 1e-6
@@ -37,46 +39,161 @@ def bvh_model(mesh: trimesh.Trimesh) -> fcl.BVHModel:
     return bvh
 
 
-def _float32_pad(vertices: np.ndarray) -> float:
-    """Padding (m) that covers float32 rounding of coordinates up to ``max |vertices|``, for BVH queries."""
-    scale = float(np.abs(vertices).max()) if len(vertices) else 0.0
-    return 1e-7 + 1e-6 * max(scale, 1e-3)
+def triangle_tree(mesh: trimesh.Trimesh, *, leaf_size: int = 8) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A bounding-volume tree of the triangles (median splits of centroids along the widest axis).
+
+    Returns:
+        ``(K, 2, 3)`` node bounds (mesh frame), ``(K,)`` int first, ``(K,)`` int count, ``(F,)`` face order.
+        Node 0 is the root. An inner node has ``count == 0`` and children ``first``, ``first + 1``; a leaf
+        holds faces ``order[first:first + count]``. Every triangle lies inside each node on its path.
+    """
+    tris = np.asarray(mesh.triangles, dtype=np.float64).reshape(-1, 3, 3)
+    if len(tris) == 0:
+        raise ValueError("triangle_tree: the mesh has no faces")
+    t_lo, t_hi = tris.min(axis=1), tris.max(axis=1)
+    centroids = tris.mean(axis=1)
+    bounds, first, count, order = [None], [0], [0], []
+    todo = [(0, np.arange(len(tris)))]
+    while todo:
+        node, idx = todo.pop()
+        bounds[node] = (t_lo[idx].min(axis=0), t_hi[idx].max(axis=0))
+        if len(idx) <= leaf_size:
+            first[node], count[node] = len(order), len(idx)
+            order.extend(idx.tolist())
+            continue
+        c = centroids[idx]
+        axis = int(np.argmax(c.max(axis=0) - c.min(axis=0)))
+        idx = idx[np.argsort(c[:, axis], kind="stable")]
+        half = len(idx) // 2
+        first[node] = len(bounds)
+        bounds += [None, None]
+        first += [0, 0]
+        count += [0, 0]
+        todo += [(first[node], idx[:half]), (first[node] + 1, idx[half:])]
+    return (
+        np.asarray(bounds, dtype=np.float64).reshape(-1, 2, 3),
+        np.asarray(first, dtype=np.int32),
+        np.asarray(count, dtype=np.int32),
+        np.asarray(order, dtype=np.int64),
+    )
 
 
-class _Triangles:
-    """Meshes as Warp BVHs (one ``wp.Mesh`` per mesh) over shared float64 vertex and face arrays."""
 
-    def __init__(self, meshes: Sequence[trimesh.Trimesh], device: str) -> None:
-        from labels.warp_init import init_warp
+def _trees(meshes: Sequence[trimesh.Trimesh], device: str):
+    """The meshes' triangle trees as one :class:`labels._hand_kernels.Trees` struct (float64, mesh frames)."""
+    from labels import _hand_kernels
+    from labels.warp_init import init_warp
 
-        wp = init_warp()
-        self.wp_meshes, ids, offsets, verts, faces = [], [], [], [], []
-        n_verts = n_faces = 0
-        for mesh in meshes:
-            v = np.asarray(mesh.vertices, dtype=np.float64).reshape(-1, 3)
-            f = np.asarray(mesh.faces, dtype=np.int32).reshape(-1, 3)
-            offsets.append(n_faces)
-            if len(f) == 0:  # touches nothing
-                ids.append(0)
-                continue
-            wm = wp.Mesh(
-                points=wp.array(v.astype(np.float32), dtype=wp.vec3f, device=device),
-                indices=wp.array(f.reshape(-1), dtype=wp.int32, device=device),
-            )
-            self.wp_meshes.append(wm)  # keeps the BVH alive
-            ids.append(wm.id)
-            verts.append(v)
-            faces.append(f + n_verts)
-            n_verts += len(v)
-            n_faces += len(f)
-        if not verts:
-            verts, faces = [np.zeros((1, 3))], [np.zeros((1, 3), np.int32)]
-        all_verts = np.concatenate(verts)
-        self.pad = _float32_pad(all_verts)
-        self.ids = wp.array(np.asarray(ids, dtype=np.uint64), dtype=wp.uint64, device=device)
-        self.offsets = wp.array(np.asarray(offsets, dtype=np.int32), dtype=wp.int32, device=device)
-        self.verts = wp.array(all_verts, dtype=wp.vec3d, device=device)
-        self.faces = wp.array(np.concatenate(faces).astype(np.int32), dtype=wp.vec3i, device=device)
+    wp = init_warp()
+    verts, faces, lo, hi, first, count, roots = [], [], [], [], [], [], []
+    n_verts = n_faces = n_nodes = 0
+    for mesh in meshes:
+        if len(mesh.faces) == 0:  # touches nothing
+            roots.append(-1)
+            continue
+        v = np.asarray(mesh.vertices, dtype=np.float64)
+        f = np.asarray(mesh.faces, dtype=np.int32)
+        bounds, fst, cnt, order = triangle_tree(mesh)
+        verts.append(v)
+        faces.append(f[order] + n_verts)
+        lo.append(bounds[:, 0])
+        hi.append(bounds[:, 1])
+        first.append(np.where(cnt > 0, fst + n_faces, fst + n_nodes))
+        count.append(cnt)
+        roots.append(n_nodes)
+        n_verts += len(v)
+        n_faces += len(f)
+        n_nodes += len(bounds)
+    if n_nodes == 0:  # no mesh has faces: one dummy node that no query reaches
+        lo, hi, first, count = [np.zeros((1, 3))], [np.zeros((1, 3))], [np.zeros(1, np.int32)], [np.zeros(1, np.int32)]
+        verts, faces = [np.zeros((1, 3))], [np.zeros((1, 3), np.int32)]
+    s = _hand_kernels.Trees()
+    s.root = wp.array(np.asarray(roots, dtype=np.int32), dtype=wp.int32, device=device)
+    s.lo = wp.array(np.concatenate(lo), dtype=wp.vec3d, device=device)
+    s.hi = wp.array(np.concatenate(hi), dtype=wp.vec3d, device=device)
+    s.first = wp.array(np.concatenate(first).astype(np.int32), dtype=wp.int32, device=device)
+    s.count = wp.array(np.concatenate(count).astype(np.int32), dtype=wp.int32, device=device)
+    s.verts = wp.array(np.concatenate(verts), dtype=wp.vec3d, device=device)
+    s.faces = wp.array(np.concatenate(faces).astype(np.int32), dtype=wp.vec3i, device=device)
+    return s
+
+
+def _face_planes(mesh: trimesh.Trimesh) -> np.ndarray:
+    """``(F, 4)`` distinct face planes ``(n, d)`` of a convex mesh: unit outward ``n``, inside ``n . x <= d``.
+
+    Ordered by the area of the faces on them, largest first, so that a separating plane is met early.
+    """
+    n = np.asarray(mesh.face_normals, dtype=np.float64)
+    d = np.einsum("ij,ij->i", n, np.asarray(mesh.triangles, dtype=np.float64)[:, 0])
+    planes = np.c_[n, d]
+    _, first, group = np.unique(np.round(planes, 9), axis=0, return_index=True, return_inverse=True)
+    area = np.bincount(group.reshape(-1), weights=mesh.area_faces, minlength=len(first))
+    return planes[first[np.argsort(-area, kind="stable")]]
+
+
+#: Cell size (m) of a convex piece's inside/outside grid.
+GRID_CELL = 0.002
+
+
+def _cell_grid(planes: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+    """Inside/outside grid of the convex region ``n . x <= d`` of ``planes (F, 4)`` over ``[lo, hi]``.
+
+    Returns the origin ``(3,)``, the cell size (m) and ``(nx, ny, nz)`` int16 cells: -1 where every corner
+    is deeper than ``EPS`` inside (the region is convex, so the whole cell is); for a cell with every corner
+    farther than ``EPS`` beyond some plane, the index of the plane it is farthest beyond; else -2. One
+    cell of margin all round; no planes: one cell of -2.
+    """
+    if len(planes) == 0:
+        return np.zeros(3), 1.0, np.full((1, 1, 1), -2, dtype=np.int16)
+    origin = lo - GRID_CELL
+    dims = np.ceil((hi + GRID_CELL - origin) / GRID_CELL).astype(int)
+    axes = [origin[i] + GRID_CELL * np.arange(dims[i] + 1) for i in range(3)]
+    corners = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    cells = np.full(tuple(dims), -2, dtype=np.int16)
+    inside = np.ones(tuple(dims), dtype=bool)
+    best = np.full(tuple(dims), EPS)
+    for k, (n, d) in enumerate(zip(planes[:, :3], planes[:, 3])):
+        g = (corners @ n - d).reshape(tuple(dims + 1))
+        c_max, c_min = g[:-1, :-1, :-1].copy(), g[:-1, :-1, :-1].copy()
+        for di, dj, dk in [(a, b, c) for a in (0, 1) for b in (0, 1) for c in (0, 1)][1:]:
+            sl = g[di : di + dims[0], dj : dj + dims[1], dk : dk + dims[2]]
+            np.maximum(c_max, sl, out=c_max)
+            np.minimum(c_min, sl, out=c_min)
+        inside &= c_max < -EPS
+        farther = c_min > best
+        cells[farther] = k
+        best[farther] = c_min[farther]
+    cells[inside] = -1
+    return origin, GRID_CELL, cells
+
+
+def _inner_box(planes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """An axis-aligned box inside the convex region ``n . x <= d`` of ``planes (F, 4)``: centre, half-sizes.
+
+    Centred in the region's bounding box; the region's bounding box scaled down until every corner is
+    inside, then each axis grown in turn as far as the planes allow (``sum_i |n_i| h_i <= d - n . c``),
+    and shrunk by 0.1 % for safety. Zero half-sizes when the centre is not inside.
+    """
+    from scipy.optimize import linprog
+
+    n, d = planes[:, :3], planes[:, 3]
+    lo, hi = np.zeros(3), np.zeros(3)
+    for i in range(3):  # the region's bounds
+        e = np.eye(3)[i]
+        lo[i] = linprog(e, A_ub=n, b_ub=d, bounds=[(None, None)] * 3).fun
+        hi[i] = -linprog(-e, A_ub=n, b_ub=d, bounds=[(None, None)] * 3).fun
+    c = (lo + hi) / 2
+    slack = d - n @ c
+    if (slack <= 0).any():
+        return c, np.zeros(3)
+    a = np.abs(n)
+    h = (hi - lo) / 2 * np.min(slack / (a @ ((hi - lo) / 2)))
+    for _ in range(3):
+        for i in np.argsort(lo - hi):  # the longest axis first
+            rest = slack - a @ h + a[:, i] * h[i]
+            room = rest[a[:, i] > 1e-12] / a[a[:, i] > 1e-12, i]
+            h[i] = max(0.0, min(room.min() if len(room) else h[i], (hi[i] - lo[i]) / 2))
+    return c, h * 0.999
 
 
 class _Hand:
@@ -89,17 +206,30 @@ class _Hand:
         wp = init_warp()
         self.pieces = list(pieces)
         self.solid = solid
-        lo = np.array([p.bounds[0] for p in self.pieces])
-        hi = np.array([p.bounds[1] for p in self.pieces])
+        lo = np.array([p.bounds[0] for p in self.pieces], dtype=np.float64)
+        hi = np.array([p.bounds[1] for p in self.pieces], dtype=np.float64)
         self.centres, self.halves = (lo + hi) / 2, (hi - lo) / 2
-        self.triangles = _Triangles([trimesh.Trimesh() if solid else p for p in self.pieces], device)
         s = _hand_kernels.HandPieces()
         s.solid = wp.array(np.full(len(self.pieces), int(solid), dtype=np.int32), dtype=wp.int32, device=device)
         s.centre = wp.array(self.centres, dtype=wp.vec3d, device=device)
         s.half = wp.array(self.halves, dtype=wp.vec3d, device=device)
-        s.bvh, s.face_offset = self.triangles.ids, self.triangles.offsets
-        s.verts, s.faces = self.triangles.verts, self.triangles.faces
-        s.pad = wp.float64(self.triangles.pad + EPS)
+        s.trees = _trees([trimesh.Trimesh() if solid else p for p in self.pieces], device)
+        planes = [np.zeros((0, 4)) if solid or not p.is_convex else _face_planes(p) for p in self.pieces]
+        counts = np.array([len(q) for q in planes], dtype=np.int32)
+        s.plane_count = wp.array(counts, dtype=wp.int32, device=device)
+        s.plane_first = wp.array(np.r_[0, np.cumsum(counts)[:-1]].astype(np.int32), dtype=wp.int32, device=device)
+        all_planes = np.concatenate(planes) if counts.sum() else np.zeros((1, 4))
+        s.planes = wp.array(all_planes, dtype=wp.vec4d, device=device)
+        inner = [_inner_box(q) if len(q) else np.zeros((2, 3)) for q in planes]
+        s.inner_centre = wp.array(np.array([c for c, _ in inner]), dtype=wp.vec3d, device=device)
+        s.inner_half = wp.array(np.array([h for _, h in inner]), dtype=wp.vec3d, device=device)
+        grids = [_cell_grid(q, lo_, hi_) for q, lo_, hi_ in zip(planes, lo, hi)]
+        s.grid_origin = wp.array(np.array([g[0] for g in grids]), dtype=wp.vec3d, device=device)
+        s.grid_cell = wp.array(np.array([g[1] for g in grids]), dtype=wp.float64, device=device)
+        s.grid_dims = wp.array(np.array([g[2].shape for g in grids], dtype=np.int32), dtype=wp.vec3i, device=device)
+        sizes = np.array([g[2].size for g in grids])
+        s.grid_offset = wp.array(np.r_[0, np.cumsum(sizes)[:-1]].astype(np.int32), dtype=wp.int32, device=device)
+        s.grid = wp.array(np.concatenate([g[2].reshape(-1) for g in grids]).astype(np.int16), dtype=wp.int16, device=device)
         self.struct = s
         self._fcl: list | None = None
 
@@ -122,6 +252,7 @@ class MeshCollider:
         bvhs: optional prebuilt FCL BVHs (one per mesh, e.g. cached per asset), so that nothing is rebuilt.
         device: the Warp device of the batched test (``"cpu"``, ``"cuda"``, ``"cuda:0"``); the answers
             are the same on every device.
+        threads: CPU launches split the grasps over this many threads (default: the CPU count, at most 8).
     """
 
     def __init__(
@@ -131,6 +262,7 @@ class MeshCollider:
         *,
         bvhs: Sequence[fcl.BVHModel] | None = None,
         device: str = "cpu",
+        threads: int | None = None,
     ) -> None:
         poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
         if len(poses) != len(meshes):
@@ -139,6 +271,7 @@ class MeshCollider:
             raise ValueError(f"mesh poses {np.flatnonzero(~np.isfinite(poses).all(axis=(1, 2))).tolist()} are not finite")
         self.poses = poses
         self.device = device
+        self.threads = max(1, min(8, os.cpu_count() or 1)) if threads is None else max(1, int(threads))
         self._meshes = list(meshes)
         self._bvhs = None if bvhs is None else list(bvhs)
         self._objects: list[fcl.CollisionObject] | None = None
@@ -216,8 +349,8 @@ class MeshCollider:
         return self._hands[key]
 
     def _scene_struct(self):
+        """The meshes' trees (one per distinct mesh object) and ``(M,)`` inverse poses, built once."""
         if self._scene is None:
-            from labels import _hand_kernels
             from labels.warp_init import init_warp
 
             wp = init_warp()
@@ -228,15 +361,10 @@ class MeshCollider:
                     unique[id(mesh)] = len(distinct)
                     distinct.append(mesh)
                 index.append(unique[id(mesh)])
-            tris = _Triangles(distinct, self.device)
-            ids, offsets = tris.ids.numpy()[index], tris.offsets.numpy()[index]
-            s = _hand_kernels.SceneMeshes()
-            s.bvh = wp.array(ids, dtype=wp.uint64, device=self.device)
-            s.face_offset = wp.array(offsets, dtype=wp.int32, device=self.device)
-            s.T_mesh_world = wp.array(np.linalg.inv(self.poses), dtype=wp.mat44d, device=self.device)
-            s.verts, s.faces, s.pad = tris.verts, tris.faces, wp.float64(tris.pad)
-            self._scene = (tris, s)
-        return self._scene[1]
+            trees = _trees(distinct, self.device)
+            trees.root = wp.array(trees.root.numpy()[index], dtype=wp.int32, device=self.device)
+            self._scene = (trees, wp.array(np.linalg.inv(self.poses), dtype=wp.mat44d, device=self.device))
+        return self._scene
 
     def _collide(self, hand: _Hand, T_world_gripper, exclude, *, stop_at_first: bool) -> np.ndarray:
         from labels import _hand_kernels as k
@@ -251,24 +379,38 @@ class MeshCollider:
         if bad.any():
             raise ValueError(f"{int(bad.sum())} gripper poses are not finite (first: index {int(np.flatnonzero(bad)[0])})")
         wp = init_warp()
-        scene = self._scene_struct()
+        scene, T_mesh_world = self._scene_struct()
         dev = self.device
-        status = wp.zeros((n, len(hand.pieces), len(self)), dtype=wp.int8, device=dev)
-        wp.launch(
-            k.hand_vs_meshes,
-            dim=n,
-            inputs=[
-                wp.array(T_world_gripper, dtype=wp.mat44d, device=dev),
-                wp.array(exclude.astype(np.int32), dtype=wp.int32, device=dev),
-                hand.struct,
-                scene,
-                wp.float64(EPS),
-                int(stop_at_first),
-                status,
-            ],
-            device=dev,
-        )
-        status = status.numpy()
+
+        def launch(chunk: slice) -> np.ndarray:
+            m = chunk.stop - chunk.start
+            out = wp.zeros((m, len(hand.pieces), len(self)), dtype=wp.int8, device=dev)
+            wp.launch(
+                k.hand_vs_meshes,
+                dim=m,
+                inputs=[
+                    wp.array(T_world_gripper[chunk], dtype=wp.mat44d, device=dev),
+                    wp.array(exclude[chunk].astype(np.int32), dtype=wp.int32, device=dev),
+                    hand.struct,
+                    scene,
+                    T_mesh_world,
+                    wp.float64(EPS),
+                    int(stop_at_first),
+                    out,
+                ],
+                device=dev,
+            )
+            return out.numpy()
+
+        # a CPU launch runs on one core and releases the GIL: split the grasps over the cores
+        workers = min(self.threads, max(1, n // 2048)) if wp.get_device(dev).is_cpu else 1
+        if workers > 1:
+            wp.load_module(k, device=dev)  # compiled once, before the threads
+            bounds = np.linspace(0, n, workers + 1).astype(int)
+            with ThreadPoolExecutor(workers) as pool:
+                status = np.concatenate(list(pool.map(launch, [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:])])))
+        else:
+            status = launch(slice(0, n))
         hit = (status == k.OVERLAP).any(axis=1)
         # FCL for the triples the separating-axis tests left undecided
         undecided = (status == k.UNDECIDED) & ~hit[:, None, :]
