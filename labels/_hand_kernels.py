@@ -238,7 +238,7 @@ def triangle_vs_surface(trees: Trees, k: int, a: wp.vec3d, b: wp.vec3d, c: wp.ve
         nt = nt / lt
     dt = wp.dot(nt, a)
     result = int(SEPARATED)
-    stack = wp.vector(length=64, dtype=wp.int32)
+    stack = wp.vector(length=48, dtype=wp.int32)
     stack[0] = trees.root[k]
     sp = int(1)
     while sp > 0:
@@ -344,6 +344,15 @@ def triangle_vs_piece(hand: HandPieces, p: int, a: wp.vec3d, b: wp.vec3d, c: wp.
             return SEPARATED
         if gc >= 0 and _beyond(hand.planes[first + gc], a, eps) and _beyond(hand.planes[first + gc], b, eps):
             return SEPARATED
+        # a triangle through the inner box with a vertex beyond the bounding box crosses the surface
+        ic = hand.inner_centre[p]
+        ih = hand.inner_half[p] - wp.vec3d(eps, eps, eps)
+        oc = hand.centre[p]
+        oh = hand.half[p] + wp.vec3d(eps, eps, eps)
+        if ih[0] > wp.float64(0.0) and ih[1] > wp.float64(0.0) and ih[2] > wp.float64(0.0):
+            if not (_in_box(a - oc, oh) and _in_box(b - oc, oh) and _in_box(c - oc, oh)):
+                if box_triangle(a - ic, b - ic, c - ic, ih, eps) == OVERLAP:
+                    return OVERLAP
         worst = wp.vec3d(wp.float64(-1.0e30), wp.float64(-1.0e30), wp.float64(-1.0e30))
         for k in range(first, first + count):
             q = hand.planes[k]
@@ -378,7 +387,7 @@ def piece_vs_mesh(
     ih = hand.inner_half[p] - wp.vec3d(eps, eps, eps)
     inner = (not solid) and hand.plane_count[p] > 0 and ih[0] > wp.float64(0.0) and ih[1] > wp.float64(0.0) and ih[2] > wp.float64(0.0)
     result = int(SEPARATED)
-    stack = wp.vector(length=64, dtype=wp.int32)
+    stack = wp.vector(length=48, dtype=wp.int32)
     stack[0] = scene.root[m]
     sp = int(1)
     while sp > 0:

@@ -331,6 +331,9 @@ class MeshCollider:
 
     def collide_boxes(self, boxes: np.ndarray, T_world_gripper: np.ndarray, *, exclude: np.ndarray | None = None) -> np.ndarray:
         """``(N, M)`` bool for solid boxes ``(B, 2, 3)`` (min/max corners, gripper frame) as the hand."""
+        return self._collide(self._box_hand(boxes), T_world_gripper, exclude, stop_at_first=False)
+
+    def _box_hand(self, boxes: np.ndarray) -> _Hand:
         boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 2, 3)
         key = ("boxes", boxes.tobytes())
         if key not in self._hands:
@@ -340,13 +343,16 @@ class MeshCollider:
                 box.apply_translation((lo + hi) / 2)
                 pieces.append(box)
             self._hands[key] = _Hand(pieces, True, self.device)
-        return self._collide(self._hands[key], T_world_gripper, exclude, stop_at_first=False)
+        return self._hands[key]
 
     def _hand_of(self, gripper: Gripper, opening: float | None) -> _Hand:
-        key = (gripper.name, gripper.collision, opening, id(gripper))
-        if key not in self._hands:
-            self._hands[key] = _Hand(gripper.collision_pieces(opening), gripper.collision == "boxes", self.device)
-        return self._hands[key]
+        # built once per gripper record, opening and device (the grids take a moment), kept in its cache
+        key = ("collider_hand", gripper.collision, opening, str(self.device))
+        hand = gripper._cache.get(key)
+        if hand is None:
+            hand = _Hand(gripper.collision_pieces(opening), gripper.collision == "boxes", self.device)
+            gripper._cache[key] = hand
+        return hand
 
     def _scene_struct(self):
         """The meshes' trees (one per distinct mesh object) and ``(M,)`` inverse poses, built once."""
@@ -368,7 +374,6 @@ class MeshCollider:
 
     def _collide(self, hand: _Hand, T_world_gripper, exclude, *, stop_at_first: bool) -> np.ndarray:
         from labels import _hand_kernels as k
-        from labels.warp_init import init_warp
 
         T_world_gripper = np.ascontiguousarray(np.asarray(T_world_gripper, dtype=np.float64).reshape(-1, 4, 4))
         n = len(T_world_gripper)
@@ -378,6 +383,29 @@ class MeshCollider:
         bad = ~np.isfinite(T_world_gripper).all(axis=(1, 2))
         if bad.any():
             raise ValueError(f"{int(bad.sum())} gripper poses are not finite (first: index {int(np.flatnonzero(bad)[0])})")
+        status = self._status(hand, T_world_gripper, exclude, stop_at_first)
+        hit = (status == k.OVERLAP).any(axis=1)
+        # FCL for the triples the separating-axis tests left undecided
+        undecided = (status == k.UNDECIDED) & ~hit[:, None, :]
+        if stop_at_first:
+            undecided &= ~hit.any(axis=1)[:, None, None]
+        self.fcl_calls = 0
+        if undecided.any():
+            result = fcl.CollisionResult()
+            for i, p, m in zip(*np.nonzero(undecided)):
+                if hit[i, m] or (stop_at_first and hit[i].any()):
+                    continue
+                self.fcl_calls += 1
+                if fcl.collide(hand.fcl_object(p, T_world_gripper[i]), self.fcl_objects[m], self._request, result):
+                    hit[i, m] = True
+        return hit
+
+    def _status(self, hand: _Hand, T_world_gripper: np.ndarray, exclude: np.ndarray, stop_at_first: bool) -> np.ndarray:
+        """``(N, P, M)`` int8 from the kernel: SEPARATED / OVERLAP / UNDECIDED per (grasp, piece, mesh)."""
+        from labels import _hand_kernels as k
+        from labels.warp_init import init_warp
+
+        n = len(T_world_gripper)
         wp = init_warp()
         scene, T_mesh_world = self._scene_struct()
         dev = self.device
@@ -411,18 +439,4 @@ class MeshCollider:
                 status = np.concatenate(list(pool.map(launch, [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:])])))
         else:
             status = launch(slice(0, n))
-        hit = (status == k.OVERLAP).any(axis=1)
-        # FCL for the triples the separating-axis tests left undecided
-        undecided = (status == k.UNDECIDED) & ~hit[:, None, :]
-        if stop_at_first:
-            undecided &= ~hit.any(axis=1)[:, None, None]
-        self.fcl_calls = 0
-        if undecided.any():
-            result = fcl.CollisionResult()
-            for i, p, m in zip(*np.nonzero(undecided)):
-                if hit[i, m] or (stop_at_first and hit[i].any()):
-                    continue
-                self.fcl_calls += 1
-                if fcl.collide(hand.fcl_object(p, T_world_gripper[i]), self.fcl_objects[m], self._request, result):
-                    hit[i, m] = True
-        return hit
+        return status

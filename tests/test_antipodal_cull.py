@@ -6,25 +6,39 @@ import trimesh
 from labels import GraspSamplingError, MeshCollider, bvh_model, collision_free_grasps, panda, sample_antipodal
 from scipy.spatial.transform import Rotation
 
-from labels._box_mesh_kernels import OVERLAP, SEPARATED, UNDECIDED
+from labels._hand_kernels import OVERLAP, SEPARATED, UNDECIDED
 from labels.antipodal import points_in_box
 from scenegen import add_scene_grasps, demo_asset
 
 
-def _independent_collisions(mesh, T_grasps):
-    """trimesh's own collision manager with the gripper as a mesh of its boxes (a separate code path)."""
-    g = panda()
+def _independent_collisions(mesh, T_grasps, gripper=None):
+    """trimesh's own collision manager (FCL mesh-vs-mesh) with the gripper's collision pieces as meshes."""
+    g = gripper or panda()
     manager = trimesh.collision.CollisionManager()
     manager.add_object("object", mesh)
-    boxes = []
-    for lo, hi in g.collision_boxes():
-        b = trimesh.creation.box(extents=hi - lo)
-        b.apply_translation((lo + hi) / 2)
-        boxes.append(b)
+    pieces = g.collision_pieces()
     hits = []
     for T in T_grasps:
-        hits.append(any(manager.in_collision_single(b, transform=T) for b in boxes))
+        hits.append(any(manager.in_collision_single(b, transform=T) for b in pieces))
     return np.array(hits)
+
+
+def _fcl_hand(meshes, poses, T_all, gripper):
+    """(N, M) per-grasp FCL answers for a gripper's collision model: each piece as a BVH of its surface
+    (mesh model, FCL mesh-vs-mesh) or as an FCL box (box model), against each mesh, one grasp at a time."""
+    objs = [fcl.CollisionObject(bvh_model(m), fcl.Transform(p[:3, :3], p[:3, 3])) for m, p in zip(meshes, poses)]
+    pieces = gripper.collision_pieces()
+    if gripper.collision == "boxes":
+        shapes = [(fcl.Box(*p.extents), p.bounds.mean(axis=0)) for p in pieces]
+    else:
+        shapes = [(bvh_model(p), np.zeros(3)) for p in pieces]
+    out = np.zeros((len(T_all), len(meshes)), bool)
+    for i, T in enumerate(T_all):
+        for geom, centre in shapes:
+            piece = fcl.CollisionObject(geom, fcl.Transform(T[:3, :3], T[:3, :3] @ centre + T[:3, 3]))
+            for k, o in enumerate(objs):
+                out[i, k] |= fcl.collide(piece, o, fcl.CollisionRequest(), fcl.CollisionResult())
+    return out
 
 
 @pytest.mark.parametrize("name", ["box", "cylinder"])
@@ -71,9 +85,9 @@ def test_too_big_for_the_aperture():
         sample_antipodal(big, panda(), rng=np.random.default_rng(0), num=10, max_candidates=2000)
 
 
-def _reference(collider_meshes, poses, T_all, owners):
-    """Per-grasp FCL: fresh box objects, every box against every other mesh, one grasp at a time."""
-    hits = _fcl_triples(collider_meshes, poses, T_all, panda().collision_boxes())
+def _reference(collider_meshes, poses, T_all, owners, gripper=None):
+    """Per-grasp FCL mesh-vs-mesh: the hand's pieces against every other mesh, one grasp at a time."""
+    hits = _fcl_hand(collider_meshes, poses, T_all, gripper or panda())
     hits[np.arange(len(T_all)), owners] = False
     return ~hits.any(axis=1)
 
@@ -130,7 +144,68 @@ def test_collide_boxes_equals_fcl_on_random_poses(mug_asset):
     ref = _fcl_triples(meshes, poses, T, boxes)
     np.testing.assert_array_equal(got, ref)
     assert 0.1 < got.mean() < 0.9
-    np.testing.assert_array_equal(collider.in_collision(boxes, T), ref.any(axis=1))
+    np.testing.assert_array_equal(collider.in_collision(panda("boxes"), T), _fcl_hand(meshes, poses, T, panda("boxes")).any(axis=1))
+
+
+def _thin_concave_flat(mug):
+    """A 1 mm plate, the real (concave) mug, a flat 4 mm disc and a tall thin rod, spread along x."""
+    plate = trimesh.creation.box(extents=[0.12, 0.09, 0.001])
+    disc = trimesh.creation.cylinder(radius=0.05, height=0.004, sections=48)
+    rod = trimesh.creation.cylinder(radius=0.003, height=0.2, sections=12)
+    meshes = [plate, mug, disc, rod]
+    poses = [trimesh.transformations.translation_matrix([x, 0.0, 0.0]) for x in (0.0, 0.3, 0.6, 0.9)]
+    return meshes, poses
+
+
+def _poses_near(meshes, poses, rng, n):
+    """Random gripper poses whose fingertips sit close to a random surface point of a random mesh."""
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, :3, :3] = Rotation.random(n, random_state=rng).as_matrix()
+    which = rng.integers(len(meshes), size=n)
+    for i, k in enumerate(which):
+        p, _ = trimesh.sample.sample_surface(meshes[k], 1, seed=int(rng.integers(1 << 31)))
+        target = poses[k][:3, :3] @ p[0] + poses[k][:3, 3] + rng.normal(0, 0.01, 3)
+        T[i, :3, 3] = target - T[i, :3, :3] @ [0.0, 0.0, rng.uniform(0.03, 0.12)]
+    return T
+
+
+def test_mesh_hand_equals_fcl_mesh_vs_mesh_on_thin_concave_flat(mug_asset):
+    """The hand's convex pieces near a thin plate, a concave mug, a flat disc and a rod: FCL mesh-vs-mesh's
+    answer for every (grasp, mesh), and the box model stays conservative."""
+    rng = np.random.default_rng(7)
+    meshes, poses = _thin_concave_flat(mug_asset.mesh)
+    T = _poses_near(meshes, poses, rng, 1500)
+    collider = MeshCollider(meshes, poses)
+    got = collider.collide(panda(), T)
+    ref = _fcl_hand(meshes, poses, T, panda())
+    np.testing.assert_array_equal(got, ref)
+    assert 0.2 < got.any(axis=1).mean() < 0.95
+    for k in range(len(meshes)):
+        assert got[:, k].any() and not got[:, k].all()
+    np.testing.assert_array_equal(collider.in_collision(panda(), T), ref.any(axis=1))
+    boxes = collider.collide(panda("boxes"), T)
+    assert not (got & ~boxes).any()  # boxes enclose the pieces: never free where the mesh collides
+    assert (boxes & ~got).any()  # and reject some grasps the hand can make
+
+
+def test_mesh_hand_parallel_and_flush_faces_go_to_fcl():
+    """Palm bottom parallel to a table top, a finger pad flush with a box face: FCL decides, same answer."""
+    table = trimesh.creation.box(extents=[1.0, 1.0, 0.02])
+    box = trimesh.creation.box(extents=[0.04, 0.04, 0.04])
+    g = panda()
+    pad_x = float(g.collision_pieces()[1].bounds[0, 0])  # inner face of the +x finger
+    T = np.tile(np.eye(4), (6, 1, 1))
+    for i, gap in enumerate([0.0, 1e-3, -1e-3]):
+        T[i, :3, 3] = [0.02 - pad_x + gap, 0.0, -0.1]  # the +x finger's pad at x = 0.02 + gap, beside the box
+    # the palm upside down (approach +z), its flat flange end on the table top (z = 0.01) plus a gap
+    palm_lo = float(g.collision_pieces()[0].bounds[0, 2])
+    for i, gap in enumerate([0.0, 1e-3, -1e-3]):
+        T[3 + i, :3, 3] = [2.0, 0.0, 0.01 - palm_lo + gap]
+    meshes, poses = [box, table], [np.eye(4), trimesh.transformations.translation_matrix([2.0, 0.0, 0.0])]
+    collider = MeshCollider(meshes, poses)
+    got = collider.collide(g, T)
+    np.testing.assert_array_equal(got, _fcl_hand(meshes, poses, T, g))
+    assert got[:, 0].tolist()[1:3] == [False, True] and got[:, 1].tolist()[4:6] == [False, True]
 
 
 def test_touching_faces_go_to_fcl():
@@ -143,7 +218,7 @@ def test_touching_faces_go_to_fcl():
         T[i, :3, 3] = [0.02 - lo[0] + gap, 0.0, -(lo[2] + hi[2]) / 2]  # finger's inner face at x = 0.02 + gap
     collider = MeshCollider([box], [np.eye(4)])
     got = collider.collide_boxes(boxes[1:2], T)[:, 0]
-    status = collider._warp.status(boxes[1:2], T, np.full(3, -1), False)[:, 0, 0]
+    status = collider._status(collider._box_hand(boxes[1:2]), T, np.full(3, -1), False)[:, 0, 0]
     assert status.tolist() == [UNDECIDED, SEPARATED, OVERLAP]
     ref = _fcl_triples([box], [np.eye(4)], T, boxes[1:2])[:, 0]
     np.testing.assert_array_equal(got, ref)
@@ -155,7 +230,7 @@ def test_non_finite_poses_are_refused():
     T = np.tile(np.eye(4), (3, 1, 1))
     T[2, 0, 3] = np.nan
     with pytest.raises(ValueError, match="1 gripper poses are not finite .first: index 2"):
-        MeshCollider([box], [np.eye(4)]).in_collision(panda().collision_boxes(), T)
+        MeshCollider([box], [np.eye(4)]).in_collision(panda(), T)
     with pytest.raises(ValueError, match=r"mesh poses \[0\] are not finite"):
         MeshCollider([box], [T[2]])
 
@@ -165,4 +240,5 @@ def test_a_mesh_without_faces_touches_nothing():
     T = np.eye(4)[None]
     got = MeshCollider([trimesh.Trimesh(), box], [np.eye(4), np.eye(4)]).collide_boxes(panda().collision_boxes(), T)
     assert got.tolist() == [[False, True]]
-    assert not MeshCollider([trimesh.Trimesh()], [np.eye(4)]).in_collision(panda().collision_boxes(), T).any()
+    assert not MeshCollider([trimesh.Trimesh()], [np.eye(4)]).in_collision(panda(), T).any()
+    assert MeshCollider([trimesh.Trimesh(), box], [np.eye(4), np.eye(4)]).collide(panda(), T).tolist() == [[False, True]]

@@ -5,15 +5,31 @@ import trimesh
 
 from labels import GraspFileError, GraspSet, load_grasps, panda, read_grasp_file, write_grasp_file
 
-# Stated tolerances of the box model against ACRONYM's Panda collision mesh (docs/gripper.md)
-BOUNDS_TOL = 0.0025  # m
-FINGER_TOL = 0.001  # m
+# Stated tolerances of the Panda's models against ACRONYM's Panda collision mesh (docs/gripper.md)
+BOUNDS_TOL = 0.0025  # m, box model
+FINGER_TOL = 0.001  # m, box model
 VOLUME_RATIO = (1.0, 1.8)  # the box model is conservative: it encloses the real mesh
+MESH_BOUNDS_TOL = 0.001  # m, mesh model, each piece
+MESH_HAUSDORFF = 0.003  # m, mesh model, each piece, both ways
+MESH_VOLUME_RATIO = (0.95, 1.15)
 
 
-def test_panda_against_real_collision_mesh(gripper_stl):
+def _real_pieces(real):
+    """ACRONYM's mesh as palm, +x finger, -x finger."""
+    parts = sorted(real.split(only_watertight=False), key=lambda m: -m.volume)
+    return [parts[0]] + sorted(parts[1:], key=lambda m: -m.bounds[0, 0])
+
+
+def _hausdorff(a, b, n=20000):
+    """Two-sided Hausdorff distance (m) between two closed meshes, from surface samples."""
+    pa, _ = trimesh.sample.sample_surface(a, n, seed=0)
+    pb, _ = trimesh.sample.sample_surface(b, n, seed=1)
+    return max(np.abs(trimesh.proximity.signed_distance(b, pa)).max(), np.abs(trimesh.proximity.signed_distance(a, pb)).max())
+
+
+def test_panda_boxes_against_real_collision_mesh(gripper_stl):
     real = trimesh.load(gripper_stl)
-    g = panda()
+    g = panda("boxes")
     model = g.collision_mesh()
     np.testing.assert_allclose(model.bounds, real.bounds, atol=BOUNDS_TOL)
     ratio = sum(b.volume for b in model.split()) / real.volume
@@ -22,10 +38,29 @@ def test_panda_against_real_collision_mesh(gripper_stl):
     for lo, hi in g.collision_boxes():
         inside |= np.all((real.vertices >= lo - 5e-4) & (real.vertices <= hi + 5e-4), axis=1)
     assert inside.all()  # conservative: every real vertex is in a box
-    fingers = sorted(real.split(only_watertight=False), key=lambda m: m.volume)[:2]
-    for f, box in zip(sorted(fingers, key=lambda m: -m.bounds[0, 0]), g.finger_boxes()):
+    for f, box in zip(_real_pieces(real)[1:], g.collision_boxes()[1:]):
         np.testing.assert_allclose(f.bounds, box, atol=FINGER_TOL)
     assert g.finger_boxes()[0, 0, 0] - g.finger_boxes()[1, 1, 0] == pytest.approx(0.08)
+
+
+def test_panda_mesh_against_real_collision_mesh(gripper_stl):
+    """The convex pieces against ACRONYM's Panda mesh, piece by piece: bounds, volume, Hausdorff."""
+    real = _real_pieces(trimesh.load(gripper_stl))
+    g = panda()
+    pieces = g.collision_pieces()
+    assert len(pieces) == 3
+    for mine, theirs in zip(pieces, real):
+        assert mine.is_watertight and mine.is_convex
+        np.testing.assert_allclose(mine.bounds, theirs.bounds, atol=MESH_BOUNDS_TOL)
+        assert MESH_VOLUME_RATIO[0] <= mine.volume / theirs.volume <= MESH_VOLUME_RATIO[1]
+        assert _hausdorff(mine, theirs) <= MESH_HAUSDORFF
+    # the finger pads are 8 cm apart when open, and the box model encloses every piece
+    assert pieces[1].bounds[0, 0] - pieces[2].bounds[1, 0] == pytest.approx(0.08, abs=1e-4)  # rubber tips 0.02 mm proud
+    for piece, (lo, hi) in zip(pieces, g.collision_boxes()):
+        assert (piece.vertices >= lo - 1e-12).all() and (piece.vertices <= hi + 1e-12).all()
+    assert g.hand_model == "panda/mesh" and panda("boxes").hand_model == "panda/boxes"
+    with pytest.raises(ValueError, match="collision model 'capsules'"):
+        g.with_collision("capsules")
 
 
 def test_control_points_and_distances():

@@ -185,7 +185,7 @@ def test_cuda_matches_cpu_when_present():
     assert close.mean() > 0.9  # float rounding differs between the devices; chaotic grasps may part ways
 
 
-@pytest.mark.parametrize("module", ["sim._kernels", "labels._box_mesh_kernels"])
+@pytest.mark.parametrize("module", ["sim._kernels", "labels._hand_kernels"])
 def test_kernels_compile_for_cuda(module, tmp_path):
     """The CUDA code of our Warp kernels compiles (sm_90 PTX through NVRTC; no GPU needed)."""
     import importlib
