@@ -60,6 +60,16 @@ class Gripper:
         if self.collision == "mesh" and (self.palm_points is None or self.finger_points is None):
             raise ValueError(f"gripper {self.name!r}: the mesh collision model needs palm_points and finger_points")
 
+    def __getstate__(self) -> dict:
+        # the cache holds derived geometry (and Warp arrays of the collider); rebuilt where unpickled
+        state = dict(self.__dict__)
+        state["_cache"] = {}
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        for k, v in state.items():
+            object.__setattr__(self, k, v)
+
     @property
     def hand_model(self) -> str:
         """A name for the collision geometry in use, recorded in scene files (e.g. ``panda/mesh``)."""

@@ -95,6 +95,16 @@ def _placement_options(args):
     )
 
 
+def _add_hand_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--hand",
+        choices=("mesh", "boxes"),
+        default="mesh",
+        help="the Panda's collision model for grasp sampling and scene culling: mesh (its convex collision "
+        "pieces, exact; default) or boxes (enclosing boxes, conservative)",
+    )
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="scenegen", description="Physically labelled grasp datasets: objects, grasps, scenes.")
     p.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
@@ -110,6 +120,7 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("--free-height", type=_positive(), metavar="METRES", help="use every surface with this much free height above (shelves)")
     m.add_argument("--grasps", type=_int_in(1, MAX_GRASPS), default=2000, metavar="N", help=f"grasps sampled per object without grasps (1 to {MAX_GRASPS})")
     m.add_argument("--no-grasps", action="store_true", help="do not sample or cull grasps")
+    _add_hand_option(m)
     m.add_argument("--seed", type=_int_in(0, MAX_SEED), default=0, help="random seed, 0 to 2^63-1 (files store it as int64)")
     m.add_argument("--out", default="scene.h5", metavar="PATH.h5", help="the scene file (default scene.h5)")
     m.add_argument("--export", metavar="PATH.glb|PATH.obj", help="also write the whole scene as one mesh file")
@@ -134,6 +145,7 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=_int_in(0, MAX_SEED), default=0, help="random seed, 0 to 2^63-1")
     s.add_argument("--label", action="store_true", help="also label the grasps with the Warp shake simulator")
     s.add_argument("--device", default="cpu", help="simulator device: cpu or cuda[:N]")
+    _add_hand_option(s)
     _add_object_options(s)
 
     d = sub.add_parser("make-dataset", help="generate many scenes with grasps and views (resumable, parallel)")
@@ -146,6 +158,7 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("--objects-per-scene", type=int, nargs=2, default=(3, 6), metavar=("MIN", "MAX"))
     d.add_argument("--grasps", type=_int_in(1, MAX_GRASPS), default=2000, metavar="N", help=f"grasps sampled per object without grasps (1 to {MAX_GRASPS})")
     d.add_argument("--label", action="store_true", help="label sampled grasps with the Warp shake simulator")
+    _add_hand_option(d)
     _add_object_options(d)
     _add_placement_options(d)
     d.add_argument("--seed", type=_int_in(0, MAX_SEED), default=0, help="random seed, 0 to 2^63-1 (stored as int64)")
@@ -206,6 +219,7 @@ def _make_scene(args) -> int:
         grasps_per_object=args.grasps,
         seed=args.seed,
         sample_grasps=not args.no_grasps,
+        hand=args.hand,
     )
     scene = build_scene(request, progress=lambda msg: log.info("%s", msg))
     save_scene(args.out, scene)
@@ -266,6 +280,7 @@ def _make_dataset(args) -> int:
         grasps_per_object=args.grasps,
         label=args.label,
         seed=args.seed,
+        hand=args.hand,
         placement=dataclasses.asdict(_placement_options(args)),
         object_options=dataclasses.asdict(_object_options(args)),
     )
@@ -303,8 +318,12 @@ def _stats(args) -> int:
     if args.plot:
         plot_stats(stats, args.plot)
     m = stats["object_success_rate"]
+    free = stats["collision_free_fraction"]
+    hands = ", ".join(f"{k} {v}" for k, v in sorted(stats["hand_models"].items())) or "none"
     print(f"{stats['scenes']} scenes, {stats['objects_per_scene'].get('mean', 0):.1f} objects per scene, "
-          f"mean success rate {m.get('mean', float('nan')):.3f}; wrote {json_path}" + (f" and {args.plot}" if args.plot else ""))
+          f"mean success rate {m.get('mean', float('nan')):.3f}, "
+          f"collision-free {'n/a' if free is None else f'{free:.3f}'} of {stats['scene_grasps']} scene grasps "
+          f"(hand models: {hands}); wrote {json_path}" + (f" and {args.plot}" if args.plot else ""))
     return 0
 
 
@@ -453,7 +472,7 @@ def _label_grasps(args) -> int:
 def _sample_grasps(args) -> int:
     from scenegen.assets import load_asset
     from scenegen.pipeline import grasp_file_for, relative_mesh_file, sample_object_grasps
-    from labels import write_grasp_file
+    from labels import panda, write_grasp_file
 
     t0 = time.perf_counter()
     out = Path(args.out)
@@ -462,8 +481,9 @@ def _sample_grasps(args) -> int:
     asset = load_asset(args.mesh, scale=o.scale, size=o.size, random_size=o.random_size, rng=rng, repair=o.repair, keep_largest=o.keep_largest, mesh_root=o.mesh_root)
     root = Path(o.mesh_root) if o.mesh_root else out.resolve().parent.parent
     mesh_file = relative_mesh_file(args.mesh, root)
-    grasps = sample_object_grasps(asset, num=args.num, rng=rng)
-    gf = grasp_file_for(asset, grasps, mesh_file=mesh_file)
+    gripper = panda(args.hand)
+    grasps = sample_object_grasps(asset, num=args.num, rng=rng, gripper=gripper)
+    gf = grasp_file_for(asset, grasps, mesh_file=mesh_file, gripper=gripper)
     write_grasp_file(out, gf)
     print(f"wrote {len(grasps)} grasps of {args.mesh} (scale {asset.scale:.6g}) to {out} in {time.perf_counter() - t0:.2f} s")
     if args.label:

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from labels import atomic_output
+from labels import HAND_MODELS, atomic_output, panda
 from scenegen.errors import ScenegenError
 
 __all__ = ["DatasetSpec", "generate_dataset", "Dataset", "DatasetScene", "scene_seed", "MANIFEST"]
@@ -56,6 +56,7 @@ class DatasetSpec:
         seed: the run seed.
         placement: placement options as a dict (``PlacementOptions`` fields).
         object_options: object loading options as a dict (``ObjectOptions`` fields).
+        hand: the Panda's collision model for sampling and culling (``"mesh"`` or ``"boxes"``).
     """
 
     objects: tuple[str, ...]
@@ -67,6 +68,7 @@ class DatasetSpec:
     label: bool = False
     seed: int = 0
     placement: dict = field(default_factory=dict)
+    hand: str = "mesh"
     object_options: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -75,6 +77,8 @@ class DatasetSpec:
             raise ValueError(f"objects per scene must be a range min <= max with min >= 0, got {self.objects_per_scene}")
         if not self.objects or not self.supports:
             raise ValueError("a dataset needs at least one object source and one support")
+        if self.hand not in HAND_MODELS:
+            raise ValueError(f"hand model {self.hand!r} is not one of {HAND_MODELS}")
         if self.views < 0:
             raise ValueError(f"views must be >= 0, got {self.views}")
 
@@ -90,6 +94,7 @@ class DatasetSpec:
         if "gaussian_offset" in placement:
             placement["gaussian_offset"] = tuple(placement["gaussian_offset"])
         d["placement"] = placement
+        d.setdefault("hand", "boxes")  # manifests from before the mesh hand model were culled with boxes
         return DatasetSpec(**d)
 
 
@@ -126,7 +131,7 @@ def _object_task(job: tuple[str, dict, str]) -> dict:
     path = Path(out) / "objects" / f"{_object_key(source)}.h5"
     if asset.grasps is not None:  # an ACRONYM file brings its own
         return {"source": source, "file": None, "scale": asset.scale}
-    grasps = sample_object_grasps(asset, num=spec.grasps_per_object, rng=np.random.default_rng(object_grasp_seed(spec.seed, asset)))
+    grasps = sample_object_grasps(asset, num=spec.grasps_per_object, rng=np.random.default_rng(object_grasp_seed(spec.seed, asset)), gripper=panda(spec.hand))
     if spec.label:
         from sim import SOURCE, shake
 
@@ -172,6 +177,7 @@ def _scene_task(job: tuple[str, dict, int]) -> dict:
         grasps_per_object=spec.grasps_per_object,
         seed=s,
         label=spec.label,
+        hand=spec.hand,
     )
     t0 = time.perf_counter()
     scene = build_scene(request, grasp_cache=_worker_cache, grasp_seed=spec.seed, asset_cache=_asset_cache)

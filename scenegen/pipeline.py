@@ -55,6 +55,8 @@ class SceneRequest:
         seed: the seed everything is drawn from.
         sample_grasps: sample grasps for objects without any (and cull all grasps in the scene).
         label: label sampled grasps with the Warp shake simulator (source ``warp``).
+        hand: the Panda's collision model for sampling and culling, ``"mesh"`` (exact) or ``"boxes"``
+            (conservative), see :data:`labels.HAND_MODELS`.
     """
 
     support: str = "demo:table"
@@ -68,6 +70,7 @@ class SceneRequest:
     seed: int = 0
     sample_grasps: bool = True
     label: bool = False
+    hand: str = "mesh"
 
 
 def sample_object_grasps(
@@ -197,8 +200,10 @@ def build_scene(
         support, objects, rng=rng_place, options=request.placement, min_free_height=request.min_free_height, seed=request.seed
     )
     if request.sample_grasps:
+        gripper = panda(request.hand)
+
         def key(a: ObjectAsset) -> tuple:
-            return (a.source, round(a.scale, 12), request.grasps_per_object, grasp_seed)
+            return (a.source, round(a.scale, 12), request.grasps_per_object, grasp_seed, request.hand)
 
         for o in scene.placed:
             a = o.asset
@@ -207,7 +212,7 @@ def build_scene(
                     progress(f"sampling grasps for {o.name}")
                 rng = np.random.default_rng(object_grasp_seed(grasp_seed, a))
                 try:
-                    grasps = sample_object_grasps(a, num=request.grasps_per_object, rng=rng)
+                    grasps = sample_object_grasps(a, num=request.grasps_per_object, rng=rng, gripper=gripper)
                     if request.label:
                         from sim import SOURCE, shake
 
@@ -216,7 +221,7 @@ def build_scene(
                 except GraspSamplingError as e:  # reported; the scene goes on without this object's grasps
                     log.warning("%s: no grasps: %s", o.name, e)
                     cache[key(a)] = None
-        add_scene_grasps(scene, grasps_for=lambda a: a.grasps if a.grasps is not None else cache.get(key(a)))
+        add_scene_grasps(scene, gripper=gripper, grasps_for=lambda a: a.grasps if a.grasps is not None else cache.get(key(a)))
     return scene
 
 

@@ -81,12 +81,15 @@ class Scene:
         surfaces: the support surfaces objects were placed on (world frame).
         seed: the seed that made the scene, if known.
         failures: objects that could not be placed, with the reasons.
+        hand_model: the gripper collision model that culled the grasps (``Gripper.hand_model``, e.g.
+            ``"panda/mesh"``); None before grasps are added.
     """
 
     objects: list[SceneObject]
     surfaces: list[SupportSurface] = field(default_factory=list)
     seed: int | None = None
     failures: list[PlacementFailure] = field(default_factory=list)
+    hand_model: str | None = None
 
     @property
     def support(self) -> SceneObject:
@@ -184,10 +187,12 @@ def add_scene_grasps(
 
     Args:
         scene: filled in place (``SceneObject.grasps``).
-        gripper: defaults to the Panda.
+        gripper: defaults to the Panda with its exact (mesh) collision model; recorded in
+            ``scene.hand_model``.
         grasps_for: returns an asset's object-frame grasps (default: ``asset.grasps``); None skips it.
     """
     gripper = gripper or panda()
+    scene.hand_model = gripper.hand_model
     grasps_for = grasps_for or (lambda a: a.grasps)
     index = {id(o): i for i, o in enumerate(scene.objects)}
     todo = []

@@ -55,6 +55,8 @@ def save_scene(path: str | os.PathLike[str], scene: Scene) -> Path:
             f.attrs["format_version"] = FORMAT_VERSION
             f.attrs["seed"] = -1 if scene.seed is None else int(scene.seed)
             f.attrs["support"] = scene.support.name
+            if scene.hand_model is not None:
+                f.attrs["hand_model"] = scene.hand_model
             objs = f.create_group("objects", track_order=True)
             for o in scene.objects:
                 g = objs.create_group(o.name)
@@ -178,7 +180,8 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
             a = f["failures"][k].attrs
             failures.append(PlacementFailure(str(a["name"]), str(a["source"]), int(a["attempts"]), json.loads(a["reasons"])))
         seed = int(f.attrs.get("seed", -1))
-    return Scene(objects, surfaces, None if seed < 0 else seed, failures)
+        hand_model = f.attrs.get("hand_model")
+    return Scene(objects, surfaces, None if seed < 0 else seed, failures, None if hand_model is None else str(hand_model))
 
 
 def export_scene_mesh(path: str | os.PathLike[str], scene: Scene) -> Path:

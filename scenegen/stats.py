@@ -15,14 +15,23 @@ __all__ = ["dataset_stats", "plot_stats"]
 
 def dataset_stats(dataset_dir: str | os.PathLike[str]) -> dict:
     """Object masses (kg) and longest sides (m), per-object success rates, objects per scene, grasps kept
-    after culling (collision-free fraction), over the finished scenes of a dataset."""
+    after culling (collision-free fraction per object), over the finished scenes of a dataset.
+
+    Also the dataset's collision-free fraction (free grasps / all scene grasps, pooled) and how many scenes
+    each hand collision model culled (``hand_models``, e.g. ``{"panda/mesh": 10}``; ``"unknown"`` for scene
+    files from before the attribute)."""
     from scenegen.dataset import Dataset
 
     ds = Dataset(dataset_dir)
     masses, sizes, success, per_scene, kept = [], [], [], [], []
+    n_free = n_grasps = 0
+    hands: dict[str, int] = {}
     for item in ds:
         scene = item.scene
         per_scene.append(len(scene.placed))
+        if any(o.grasps is not None for o in scene.placed):
+            hand = scene.hand_model or "unknown"
+            hands[hand] = hands.get(hand, 0) + 1
         for o in scene.placed:
             masses.append(o.asset.mass)
             sizes.append(float(np.max(o.asset.mesh.extents)))
@@ -31,6 +40,8 @@ def dataset_stats(dataset_dir: str | os.PathLike[str]) -> dict:
                 if labelled.any():
                     success.append(float((o.grasps.label[labelled] == 1).mean()))
                 kept.append(float(o.grasps.collision_free.mean()))
+                n_free += int(o.grasps.collision_free.sum())
+                n_grasps += len(o.grasps)
 
     def summary(v):
         v = np.asarray(v, dtype=np.float64)
@@ -46,6 +57,9 @@ def dataset_stats(dataset_dir: str | os.PathLike[str]) -> dict:
         "object_success_rate": summary(success),
         "objects_per_scene": summary(per_scene),
         "grasps_kept_after_culling": summary(kept),
+        "scene_grasps": n_grasps,
+        "collision_free_fraction": float(n_free / n_grasps) if n_grasps else None,
+        "hand_models": hands,
     }
 
 
