@@ -19,7 +19,7 @@ import time
 import fcl
 import numpy as np
 
-from _common import MUG_H5, TABLE_OBJ, need_acronym
+from _common import ACRONYM, MUG_H5, TABLE_OBJ, need_acronym
 from labels import MeshCollider, bvh_model, collision_free_grasps, panda
 from scenegen import PlacementOptions, load_asset, make_scene
 
@@ -78,6 +78,23 @@ def main() -> None:
         print(f"[{g.hand_model}] per-grasp FCL ({'mesh-vs-mesh' if model == 'mesh' else 'box-vs-mesh'}): {t_ref:.3f} s  {n / t_ref:,.0f} grasps/s")
         print(f"[{g.hand_model}] ratio: {t_ref / t_fast:.1f}x   identical labels: {bool((free == ref).all())} ({int((free != ref).sum())} differ)")
         print(f"[{g.hand_model}] collision-free: {free.mean():.3f}; FCL calls for undecided triples: {collider.fcl_calls}")
+    gripper_stl = ACRONYM / "franka_gripper_collision_mesh.stl"
+    if gripper_stl.exists():
+        # outside check: ACRONYM's own Panda collision mesh, FCL mesh-vs-mesh, per grasp
+        import trimesh
+
+        real = trimesh.load(gripper_stl)
+        objs = [fcl.CollisionObject(o.asset.bvh, fcl.Transform(o.T_world_object[:3, :3], o.T_world_object[:3, 3])) for o in scene.objects]
+        hand = bvh_model(real)
+        truth = np.ones(n, bool)
+        for i, (T, own) in enumerate(zip(T_all, own_all)):
+            h = fcl.CollisionObject(hand, fcl.Transform(T[:3, :3], T[:3, 3]))
+            truth[i] = not any(k != own and fcl.collide(h, o, fcl.CollisionRequest(), fcl.CollisionResult()) for k, o in enumerate(objs))
+        print(f"ACRONYM's Panda mesh (FCL mesh-vs-mesh): {int(truth.sum())} of {n} grasps free")
+        for model, free in results.items():
+            lost, extra = truth & ~free, free & ~truth
+            print(f"  [{model}] free by ACRONYM's mesh but culled: {int(lost.sum())} ({lost.sum() / max(truth.sum(), 1):.1%}); "
+                  f"colliding by ACRONYM's mesh but kept: {int(extra.sum())}")
     if len(results) == 2:
         extra = results["mesh"] & ~results["boxes"]
         print(f"free with the mesh but not with the boxes: {int(extra.sum())} of {int(results['mesh'].sum())} "

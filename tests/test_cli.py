@@ -32,6 +32,31 @@ def test_make_scene_acronym_objects(tmp_path, mug_h5, table_obj):
     assert "3 objects placed" in r.stdout and "6000 in the scene" in r.stdout
 
 
+def test_make_scene_records_the_hand_model_and_boxes_stay_conservative(tmp_path, mug_h5, table_obj):
+    """Scene files name the hand model that culled them; with --hand boxes, no grasp is free that the mesh
+    model calls colliding, and some grasps the hand can make are lost."""
+    from scenegen import load_scene
+
+    free = {}
+    for hand in ("mesh", "boxes"):
+        out = tmp_path / f"{hand}.h5"
+        r = run(
+            "make-scene", "--support", str(table_obj), "--support-scale", "0.025", "--objects", str(mug_h5),
+            "--num-objects", "4", "--seed", "3", "--hand", hand, "--out", str(out),
+        )
+        assert r.returncode == 0, r.stderr
+        with h5py.File(out) as f:
+            assert f.attrs["hand_model"] == f"panda/{hand}"
+        scene = load_scene(out)
+        assert scene.hand_model == f"panda/{hand}"
+        free[hand] = np.concatenate([o.grasps.collision_free for o in scene.placed])
+    assert len(free["mesh"]) == len(free["boxes"]) == 8000
+    assert not (free["boxes"] & ~free["mesh"]).any()
+    assert (free["mesh"] & ~free["boxes"]).sum() > 0.05 * free["mesh"].sum()
+    r = run("make-scene", "--hand", "capsules", "--out", str(tmp_path / "x.h5"))
+    assert r.returncode == 2 and "invalid choice: 'capsules'" in r.stderr
+
+
 def _bad(args, tmp_path, expect):
     out = tmp_path / "never.h5"
     r = run(*args, "--out", str(out))

@@ -170,6 +170,11 @@ def test_stats_command(reference, tmp_path):
     assert stats["objects_per_scene"]["values"] == [float(len(s.scene.placed)) for s in ds]
     assert stats["object_mass_kg"]["count"] == sum(len(s.scene.placed) for s in ds)
     assert 0 <= stats["grasps_kept_after_culling"]["mean"] <= 1
+    free = np.concatenate([o.grasps.collision_free for s in ds for o in s.scene.placed if o.grasps is not None])
+    assert stats["scene_grasps"] == len(free) > 0
+    assert stats["collision_free_fraction"] == pytest.approx(free.mean())
+    assert stats["hand_models"] == {"panda/mesh": 3}
+    assert f"collision-free {free.mean():.3f} of {len(free)} scene grasps (hand models: panda/mesh 3)" in r.stdout
     from PIL import Image
 
     assert Image.open(tmp_path / "s.png").size[0] > 500
