@@ -65,7 +65,7 @@ def main() -> None:
         g = panda(model)
         collision_free_grasps(g, collider, T[:1], owners[:1])  # warm-up (kernel compile, hand geometry)
         times = []
-        for _ in range(3):
+        for _ in range(9):
             t0 = time.perf_counter()
             free = np.concatenate(collision_free_grasps(g, collider, T, owners))
             times.append(time.perf_counter() - t0)
@@ -74,7 +74,7 @@ def main() -> None:
         ref = per_grasp_reference(g, scene, T_all, own_all)
         t_ref = time.perf_counter() - t0
         results[model] = free
-        print(f"[{g.hand_model}] batched:   {t_fast:.3f} s  {n / t_fast:,.0f} grasps/s  (median of 3)")
+        print(f"[{g.hand_model}] batched:   {t_fast:.3f} s  {n / t_fast:,.0f} grasps/s  (median of 9; best {n / min(times):,.0f})")
         print(f"[{g.hand_model}] per-grasp FCL ({'mesh-vs-mesh' if model == 'mesh' else 'box-vs-mesh'}): {t_ref:.3f} s  {n / t_ref:,.0f} grasps/s")
         print(f"[{g.hand_model}] ratio: {t_ref / t_fast:.1f}x   identical labels: {bool((free == ref).all())} ({int((free != ref).sum())} differ)")
         print(f"[{g.hand_model}] collision-free: {free.mean():.3f}; FCL calls for undecided triples: {collider.fcl_calls}")

@@ -58,7 +58,9 @@ class HandPieces:
     Its grid of cubic cells (``grid_origin``, ``grid_cell`` m, ``grid_dims``; cell ``(i, j, k)`` at
     ``grid[grid_offset[p] + (i * ny + j) * nz + k]``) says per cell CELL_IN (every point deeper than
     ``eps`` inside), CELL_NEAR (near the surface) or, for a cell whose every point lies beyond one face
-    plane by more than ``eps``, that plane's index (counted from ``plane_first[p]``)."""
+    plane by more than ``eps``, that plane's index (counted from ``plane_first[p]``); ``sdf`` holds, per
+    cell, ``max_k (n_k . x - d_k)`` at its centre (the signed distance inside, a lower bound outside;
+    1-Lipschitz), as float32."""
 
     solid: wp.array(dtype=wp.int32)
     centre: wp.array(dtype=wp.vec3d)
@@ -74,6 +76,7 @@ class HandPieces:
     grid_dims: wp.array(dtype=wp.vec3i)
     grid_offset: wp.array(dtype=wp.int32)
     grid: wp.array(dtype=wp.int16)
+    sdf: wp.array(dtype=wp.float32)
 
 
 @wp.func
@@ -290,20 +293,41 @@ def _side(g: wp.vec3d, eps: wp.float64) -> int:
 
 CELL_IN = -1
 CELL_NEAR = -2
+CELL_FAR = -3
 
 
 @wp.func
 def _cell(hand: HandPieces, p: int, v: wp.vec3d) -> int:
     """CELL_IN, CELL_NEAR or a separating plane's index for a point (gripper frame) in piece ``p``'s grid;
-    CELL_NEAR outside the grid (the caller then uses the planes)."""
+    CELL_FAR outside the grid (which covers the piece with a margin: the point is outside the piece)."""
     q = (v - hand.grid_origin[p]) / hand.grid_cell[p]
     dims = hand.grid_dims[p]
     i = int(wp.floor(q[0]))
     j = int(wp.floor(q[1]))
     k = int(wp.floor(q[2]))
     if i < 0 or j < 0 or k < 0 or i >= dims[0] or j >= dims[1] or k >= dims[2]:
-        return CELL_NEAR
+        return CELL_FAR
     return int(hand.grid[hand.grid_offset[p] + (i * dims[1] + j) * dims[2] + k])
+
+
+@wp.func
+def _ball_inside_or_outside(hand: HandPieces, p: int, c: wp.vec3d, r: wp.float64, eps: wp.float64) -> bool:
+    """True if the ball of radius ``r`` (m) around ``c`` (gripper frame) lies wholly deeper than ``eps``
+    inside convex piece ``p`` or wholly farther than ``eps`` outside one of its planes, by its distance
+    grid: ``max_k (n_k . x - d_k)`` is 1-Lipschitz, so it changes by at most the distance moved."""
+    cell = hand.grid_cell[p]
+    q = (c - hand.grid_origin[p]) / cell
+    dims = hand.grid_dims[p]
+    i = int(wp.floor(q[0]))
+    j = int(wp.floor(q[1]))
+    k = int(wp.floor(q[2]))
+    if i < 0 or j < 0 or k < 0 or i >= dims[0] or j >= dims[1] or k >= dims[2]:
+        return False
+    d = wp.float64(hand.sdf[hand.grid_offset[p] + (i * dims[1] + j) * dims[2] + k])
+    # from the cell centre to the ball's farthest point, plus float32 rounding of the stored value
+    off = q - wp.vec3d(wp.float64(i) + wp.float64(0.5), wp.float64(j) + wp.float64(0.5), wp.float64(k) + wp.float64(0.5))
+    reach = r + wp.length(off) * cell + wp.float64(1.0e-6) + eps
+    return d > reach or d < -reach
 
 
 @wp.func
@@ -323,11 +347,16 @@ def triangle_vs_piece(hand: HandPieces, p: int, a: wp.vec3d, b: wp.vec3d, c: wp.
 
     For a convex piece the vertices decide first, by its grid and then by its face planes: all three
     deeper than ``eps`` inside, the triangle cannot meet the surface (SEPARATED); one deep inside and one
-    far outside, it crosses it (OVERLAP); all three beyond one plane, it is SEPARATED. Otherwise the
-    triangle pairs decide.
+    far outside, it crosses it (OVERLAP); all three beyond one plane, it is SEPARATED. A vertex beyond the
+    grid brings in the piece's bounding box. Otherwise (and for a non-convex piece, after its bounding
+    box) the triangle pairs decide.
     """
     count = hand.plane_count[p]
-    if count > 0:
+    hc = hand.centre[p]
+    if count == 0:
+        if box_triangle(a - hc, b - hc, c - hc, hand.half[p], eps) == SEPARATED:
+            return SEPARATED
+    else:
         # the grid first: all three deep inside cannot meet the surface, one inside and one outside
         # crosses it, all three beyond one cell's separating plane are apart
         first = hand.plane_first[p]
@@ -336,7 +365,8 @@ def triangle_vs_piece(hand: HandPieces, p: int, a: wp.vec3d, b: wp.vec3d, c: wp.
         gc = _cell(hand, p, c)
         if ga == CELL_IN and gb == CELL_IN and gc == CELL_IN:
             return SEPARATED
-        if (ga == CELL_IN or gb == CELL_IN or gc == CELL_IN) and (ga >= 0 or gb >= 0 or gc >= 0):
+        far = ga == CELL_FAR or gb == CELL_FAR or gc == CELL_FAR
+        if (ga == CELL_IN or gb == CELL_IN or gc == CELL_IN) and (far or ga >= 0 or gb >= 0 or gc >= 0):
             return OVERLAP
         if ga >= 0 and _beyond(hand.planes[first + ga], b, eps) and _beyond(hand.planes[first + ga], c, eps):
             return SEPARATED
@@ -344,13 +374,14 @@ def triangle_vs_piece(hand: HandPieces, p: int, a: wp.vec3d, b: wp.vec3d, c: wp.
             return SEPARATED
         if gc >= 0 and _beyond(hand.planes[first + gc], a, eps) and _beyond(hand.planes[first + gc], b, eps):
             return SEPARATED
-        # a triangle through the inner box with a vertex beyond the bounding box crosses the surface
-        ic = hand.inner_centre[p]
-        ih = hand.inner_half[p] - wp.vec3d(eps, eps, eps)
-        oc = hand.centre[p]
-        oh = hand.half[p] + wp.vec3d(eps, eps, eps)
-        if ih[0] > wp.float64(0.0) and ih[1] > wp.float64(0.0) and ih[2] > wp.float64(0.0):
-            if not (_in_box(a - oc, oh) and _in_box(b - oc, oh) and _in_box(c - oc, oh)):
+        if far:
+            # beyond the grid: the bounding box may separate it, and a triangle through the inner box
+            # with a vertex beyond the bounding box crosses the surface
+            if box_triangle(a - hc, b - hc, c - hc, hand.half[p], eps) == SEPARATED:
+                return SEPARATED
+            ic = hand.inner_centre[p]
+            ih = hand.inner_half[p] - wp.vec3d(eps, eps, eps)
+            if ih[0] > wp.float64(0.0) and ih[1] > wp.float64(0.0) and ih[2] > wp.float64(0.0):
                 if box_triangle(a - ic, b - ic, c - ic, ih, eps) == OVERLAP:
                     return OVERLAP
         worst = wp.vec3d(wp.float64(-1.0e30), wp.float64(-1.0e30), wp.float64(-1.0e30))
@@ -408,6 +439,9 @@ def piece_vs_mesh(
             )
             if wp.abs(cg[0]) + eg[0] < ih[0] and wp.abs(cg[1]) + eg[1] < ih[1] and wp.abs(cg[2]) + eg[2] < ih[2]:
                 continue
+            # the node's ball against the piece's distance grid: wholly inside or wholly outside
+            if _ball_inside_or_outside(hand, p, cg + ic, wp.length(el), eps):
+                continue
         count = scene.count[node]
         first = scene.first[node]
         if count == 0:
@@ -421,10 +455,9 @@ def piece_vs_mesh(
             a = Rt * (scene.verts[f[0]] - t)
             b = Rt * (scene.verts[f[1]] - t)
             d = Rt * (scene.verts[f[2]] - t)
-            r = box_triangle(a - hc, b - hc, d - hc, h, eps)
-            if r == SEPARATED:
-                continue
-            if not solid:
+            if solid:
+                r = box_triangle(a - hc, b - hc, d - hc, h, eps)
+            else:
                 r = triangle_vs_piece(hand, p, a, b, d, eps)
             if r == OVERLAP:
                 return OVERLAP
@@ -440,6 +473,9 @@ def hand_vs_meshes(
     hand: HandPieces,
     scene: Trees,
     T_mesh_world: wp.array(dtype=wp.mat44d),
+    world_lo: wp.array(dtype=wp.vec3d),
+    world_hi: wp.array(dtype=wp.vec3d),
+    sphere: wp.vec4d,
     eps: wp.float64,
     stop_at_first: int,
     status: wp.array3d(dtype=wp.int8),
@@ -447,13 +483,28 @@ def hand_vs_meshes(
     """Per grasp n, ``status[n, p, m]``: OVERLAP if hand piece p touches mesh m, UNDECIDED if within eps.
 
     Shapes: ``T_world_gripper`` (N,), ``exclude`` (N,) (a mesh index to skip, -1 none), ``T_mesh_world``
-    (M,), ``status`` (N, P, M), zero-initialised. With ``stop_at_first`` a grasp stops at its first overlap.
+    (M,), the meshes' world bounds ``world_lo``/``world_hi`` (M,), ``status`` (N, P, M), zero-initialised;
+    ``sphere``: centre (gripper frame) and radius of a ball around the whole hand. With ``stop_at_first``
+    a grasp stops at its first overlap.
     """
     n = wp.tid()
     Tg = T_world_gripper[n]
+    centre = wp.vec3d(
+        Tg[0, 0] * sphere[0] + Tg[0, 1] * sphere[1] + Tg[0, 2] * sphere[2] + Tg[0, 3],
+        Tg[1, 0] * sphere[0] + Tg[1, 1] * sphere[1] + Tg[1, 2] * sphere[2] + Tg[1, 3],
+        Tg[2, 0] * sphere[0] + Tg[2, 1] * sphere[1] + Tg[2, 2] * sphere[2] + Tg[2, 3],
+    )
+    reach = sphere[3] + eps
     for m in range(scene.root.shape[0]):
         if exclude[n] == m or scene.root[m] < 0:
             continue
+        lo = world_lo[m]
+        hi = world_hi[m]
+        if (
+            centre[0] < lo[0] - reach or centre[1] < lo[1] - reach or centre[2] < lo[2] - reach
+            or centre[0] > hi[0] + reach or centre[1] > hi[1] + reach or centre[2] > hi[2] + reach
+        ):
+            continue  # the ball around the hand misses the mesh's bounds
         T = T_mesh_world[m] * Tg
         R = wp.mat33d(T[0, 0], T[0, 1], T[0, 2], T[1, 0], T[1, 1], T[1, 2], T[2, 0], T[2, 1], T[2, 2])
         t = wp.vec3d(T[0, 3], T[1, 3], T[2, 3])

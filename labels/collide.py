@@ -135,16 +135,17 @@ def _face_planes(mesh: trimesh.Trimesh) -> np.ndarray:
 GRID_CELL = 0.002
 
 
-def _cell_grid(planes: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+def _cell_grid(planes: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
     """Inside/outside grid of the convex region ``n . x <= d`` of ``planes (F, 4)`` over ``[lo, hi]``.
 
-    Returns the origin ``(3,)``, the cell size (m) and ``(nx, ny, nz)`` int16 cells: -1 where every corner
+    Returns the origin ``(3,)``, the cell size (m), ``(nx, ny, nz)`` int16 cells: -1 where every corner
     is deeper than ``EPS`` inside (the region is convex, so the whole cell is); for a cell with every corner
-    farther than ``EPS`` beyond some plane, the index of the plane it is farthest beyond; else -2. One
-    cell of margin all round; no planes: one cell of -2.
+    farther than ``EPS`` beyond some plane, the index of the plane it is farthest beyond; else -2; and
+    ``(nx, ny, nz)`` float ``max_k (n_k . x - d_k)`` at the cell centres. One cell of margin all round;
+    no planes: one cell of -2 (distance 0).
     """
     if len(planes) == 0:
-        return np.zeros(3), 1.0, np.full((1, 1, 1), -2, dtype=np.int16)
+        return np.zeros(3), 1.0, np.full((1, 1, 1), -2, dtype=np.int16), np.zeros((1, 1, 1))
     origin = lo - GRID_CELL
     dims = np.ceil((hi + GRID_CELL - origin) / GRID_CELL).astype(int)
     axes = [origin[i] + GRID_CELL * np.arange(dims[i] + 1) for i in range(3)]
@@ -164,7 +165,11 @@ def _cell_grid(planes: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.n
         cells[farther] = k
         best[farther] = c_min[farther]
     cells[inside] = -1
-    return origin, GRID_CELL, cells
+    centres = np.stack(np.meshgrid(*[a[:-1] + GRID_CELL / 2 for a in axes], indexing="ij"), axis=-1).reshape(-1, 3)
+    sdf = np.full(len(centres), -np.inf)
+    for n, d in zip(planes[:, :3], planes[:, 3]):
+        np.maximum(sdf, centres @ n - d, out=sdf)
+    return origin, GRID_CELL, cells, sdf.reshape(tuple(dims))
 
 
 def _inner_box(planes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -209,6 +214,10 @@ class _Hand:
         lo = np.array([p.bounds[0] for p in self.pieces], dtype=np.float64)
         hi = np.array([p.bounds[1] for p in self.pieces], dtype=np.float64)
         self.centres, self.halves = (lo + hi) / 2, (hi - lo) / 2
+        # a ball around the whole hand (the centre of its bounds, out to the farthest box corner)
+        c = (lo.min(axis=0) + hi.max(axis=0)) / 2
+        r = float(np.max(np.linalg.norm(np.abs(self.centres - c) + self.halves, axis=1)))
+        self.sphere = wp.vec4d(*c, r * (1 + 1e-9) + 1e-9)
         s = _hand_kernels.HandPieces()
         s.solid = wp.array(np.full(len(self.pieces), int(solid), dtype=np.int32), dtype=wp.int32, device=device)
         s.centre = wp.array(self.centres, dtype=wp.vec3d, device=device)
@@ -230,6 +239,7 @@ class _Hand:
         sizes = np.array([g[2].size for g in grids])
         s.grid_offset = wp.array(np.r_[0, np.cumsum(sizes)[:-1]].astype(np.int32), dtype=wp.int32, device=device)
         s.grid = wp.array(np.concatenate([g[2].reshape(-1) for g in grids]).astype(np.int16), dtype=wp.int16, device=device)
+        s.sdf = wp.array(np.concatenate([g[3].reshape(-1) for g in grids]).astype(np.float32), dtype=wp.float32, device=device)
         self.struct = s
         self._fcl: list | None = None
 
@@ -369,7 +379,18 @@ class MeshCollider:
                 index.append(unique[id(mesh)])
             trees = _trees(distinct, self.device)
             trees.root = wp.array(trees.root.numpy()[index], dtype=wp.int32, device=self.device)
-            self._scene = (trees, wp.array(np.linalg.inv(self.poses), dtype=wp.mat44d, device=self.device))
+            # world-frame bounds of each posed mesh (from its vertices; zeros for a mesh without faces)
+            lo, hi = np.zeros((len(self), 3)), np.zeros((len(self), 3))
+            for k, (mesh, pose) in enumerate(zip(self._meshes, self.poses)):
+                if len(mesh.faces):
+                    v = np.asarray(mesh.vertices, dtype=np.float64) @ pose[:3, :3].T + pose[:3, 3]
+                    lo[k], hi[k] = v.min(axis=0), v.max(axis=0)
+            self._scene = (
+                trees,
+                wp.array(np.linalg.inv(self.poses), dtype=wp.mat44d, device=self.device),
+                wp.array(lo, dtype=wp.vec3d, device=self.device),
+                wp.array(hi, dtype=wp.vec3d, device=self.device),
+            )
         return self._scene
 
     def _collide(self, hand: _Hand, T_world_gripper, exclude, *, stop_at_first: bool) -> np.ndarray:
@@ -407,36 +428,42 @@ class MeshCollider:
 
         n = len(T_world_gripper)
         wp = init_warp()
-        scene, T_mesh_world = self._scene_struct()
+        scene, T_mesh_world, world_lo, world_hi = self._scene_struct()
         dev = self.device
 
-        def launch(chunk: slice) -> np.ndarray:
-            m = chunk.stop - chunk.start
-            out = wp.zeros((m, len(hand.pieces), len(self)), dtype=wp.int8, device=dev)
+        T_all = wp.array(T_world_gripper, dtype=wp.mat44d, device=dev)
+        ex_all = wp.array(exclude.astype(np.int32), dtype=wp.int32, device=dev)
+        out = wp.zeros((n, len(hand.pieces), len(self)), dtype=wp.int8, device=dev)
+
+        def launch(chunk: slice) -> None:
             wp.launch(
                 k.hand_vs_meshes,
-                dim=m,
+                dim=chunk.stop - chunk.start,
                 inputs=[
-                    wp.array(T_world_gripper[chunk], dtype=wp.mat44d, device=dev),
-                    wp.array(exclude[chunk].astype(np.int32), dtype=wp.int32, device=dev),
+                    T_all[chunk],
+                    ex_all[chunk],
                     hand.struct,
                     scene,
                     T_mesh_world,
+                    world_lo,
+                    world_hi,
+                    hand.sphere,
                     wp.float64(EPS),
                     int(stop_at_first),
-                    out,
+                    out[chunk],
                 ],
                 device=dev,
             )
-            return out.numpy()
 
-        # a CPU launch runs on one core and releases the GIL: split the grasps over the cores
-        workers = min(self.threads, max(1, n // 2048)) if wp.get_device(dev).is_cpu else 1
+        # a CPU launch runs on one core and releases the GIL: the grasps go to the cores in chunks of
+        # about 1000, taken as each core is free (grasps differ in cost, neighbours alike)
+        workers = min(self.threads, max(1, n // 1024)) if wp.get_device(dev).is_cpu else 1
         if workers > 1:
             wp.load_module(k, device=dev)  # compiled once, before the threads
-            bounds = np.linspace(0, n, workers + 1).astype(int)
+            bounds = np.linspace(0, n, max(workers, n // 1024) + 1).astype(int)
             with ThreadPoolExecutor(workers) as pool:
-                status = np.concatenate(list(pool.map(launch, [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:])])))
+                list(pool.map(launch, [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:])]))
         else:
-            status = launch(slice(0, n))
+            launch(slice(0, n))
+        status = out.numpy()
         return status
