@@ -60,7 +60,8 @@ class HandPieces:
     ``eps`` inside), CELL_NEAR (near the surface) or, for a cell whose every point lies beyond one face
     plane by more than ``eps``, that plane's index (counted from ``plane_first[p]``); ``sdf`` holds, per
     cell, ``max_k (n_k . x - d_k)`` at its centre (the signed distance inside, a lower bound outside;
-    1-Lipschitz), as float32."""
+    1-Lipschitz), as float32. ``max_fit_width[p]`` (m) is the piece's smallest width along its face
+    normals: no body whose every width is larger fits inside it."""
 
     solid: wp.array(dtype=wp.int32)
     centre: wp.array(dtype=wp.vec3d)
@@ -71,6 +72,7 @@ class HandPieces:
     planes: wp.array(dtype=wp.vec4d)
     inner_centre: wp.array(dtype=wp.vec3d)
     inner_half: wp.array(dtype=wp.vec3d)
+    max_fit_width: wp.array(dtype=wp.float64)
     grid_origin: wp.array(dtype=wp.vec3d)
     grid_cell: wp.array(dtype=wp.float64)
     grid_dims: wp.array(dtype=wp.vec3i)
@@ -311,10 +313,10 @@ def _cell(hand: HandPieces, p: int, v: wp.vec3d) -> int:
 
 
 @wp.func
-def _ball_inside_or_outside(hand: HandPieces, p: int, c: wp.vec3d, r: wp.float64, eps: wp.float64) -> bool:
-    """True if the ball of radius ``r`` (m) around ``c`` (gripper frame) lies wholly deeper than ``eps``
-    inside convex piece ``p`` or wholly farther than ``eps`` outside one of its planes, by its distance
-    grid: ``max_k (n_k . x - d_k)`` is 1-Lipschitz, so it changes by at most the distance moved."""
+def _ball_side(hand: HandPieces, p: int, c: wp.vec3d, r: wp.float64, eps: wp.float64) -> int:
+    """-1 if the ball of radius ``r`` (m) around ``c`` (gripper frame) lies wholly deeper than ``eps``
+    inside convex piece ``p``, 1 if wholly farther than ``eps`` outside one of its planes, else 0, by its
+    distance grid: ``max_k (n_k . x - d_k)`` is 1-Lipschitz, so it changes by at most the distance moved."""
     cell = hand.grid_cell[p]
     q = (c - hand.grid_origin[p]) / cell
     dims = hand.grid_dims[p]
@@ -322,12 +324,16 @@ def _ball_inside_or_outside(hand: HandPieces, p: int, c: wp.vec3d, r: wp.float64
     j = int(wp.floor(q[1]))
     k = int(wp.floor(q[2]))
     if i < 0 or j < 0 or k < 0 or i >= dims[0] or j >= dims[1] or k >= dims[2]:
-        return False
+        return 0
     d = wp.float64(hand.sdf[hand.grid_offset[p] + (i * dims[1] + j) * dims[2] + k])
     # from the cell centre to the ball's farthest point, plus float32 rounding of the stored value
     off = q - wp.vec3d(wp.float64(i) + wp.float64(0.5), wp.float64(j) + wp.float64(0.5), wp.float64(k) + wp.float64(0.5))
     reach = r + wp.length(off) * cell + wp.float64(1.0e-6) + eps
-    return d > reach or d < -reach
+    if d > reach:
+        return 1
+    if d < -reach:
+        return -1
+    return 0
 
 
 @wp.func
@@ -342,14 +348,17 @@ def _in_box(v: wp.vec3d, h: wp.vec3d) -> bool:
 
 
 @wp.func
-def triangle_vs_piece(hand: HandPieces, p: int, a: wp.vec3d, b: wp.vec3d, c: wp.vec3d, eps: wp.float64) -> int:
+def triangle_vs_piece(
+    hand: HandPieces, p: int, a: wp.vec3d, b: wp.vec3d, c: wp.vec3d, certain: bool, eps: wp.float64
+) -> int:
     """A triangle (gripper frame) against the surface of piece ``p``.
 
     For a convex piece the vertices decide first, by its grid and then by its face planes: all three
     deeper than ``eps`` inside, the triangle cannot meet the surface (SEPARATED); one deep inside and one
     far outside, it crosses it (OVERLAP); all three beyond one plane, it is SEPARATED. A vertex beyond the
     grid brings in the piece's bounding box. Otherwise (and for a non-convex piece, after its bounding
-    box) the triangle pairs decide.
+    box) the triangle pairs decide. With ``certain`` (the triangle's mesh cannot lie wholly inside the
+    piece, see :func:`piece_vs_mesh`) one vertex deep inside is enough for OVERLAP.
     """
     count = hand.plane_count[p]
     hc = hand.centre[p]
@@ -366,7 +375,7 @@ def triangle_vs_piece(hand: HandPieces, p: int, a: wp.vec3d, b: wp.vec3d, c: wp.
         if ga == CELL_IN and gb == CELL_IN and gc == CELL_IN:
             return SEPARATED
         far = ga == CELL_FAR or gb == CELL_FAR or gc == CELL_FAR
-        if (ga == CELL_IN or gb == CELL_IN or gc == CELL_IN) and (far or ga >= 0 or gb >= 0 or gc >= 0):
+        if (ga == CELL_IN or gb == CELL_IN or gc == CELL_IN) and (certain or far or ga >= 0 or gb >= 0 or gc >= 0):
             return OVERLAP
         if ga >= 0 and _beyond(hand.planes[first + ga], b, eps) and _beyond(hand.planes[first + ga], c, eps):
             return SEPARATED
@@ -401,9 +410,17 @@ def triangle_vs_piece(hand: HandPieces, p: int, a: wp.vec3d, b: wp.vec3d, c: wp.
 
 @wp.func
 def piece_vs_mesh(
-    hand: HandPieces, p: int, scene: Trees, m: int, R: wp.mat33d, t: wp.vec3d, eps: wp.float64
+    hand: HandPieces,
+    p: int,
+    scene: Trees,
+    m: int,
+    R: wp.mat33d,
+    t: wp.vec3d,
+    min_body_width: wp.float64,
+    eps: wp.float64,
 ) -> int:
-    """Hand piece ``p`` against scene mesh ``m``; ``R``, ``t``: the gripper pose in mesh m's frame."""
+    """Hand piece ``p`` against scene mesh ``m``; ``R``, ``t``: the gripper pose in mesh m's frame;
+    ``min_body_width`` (m): no body of the mesh fits in a slab thinner than this (0: unknown)."""
     h = hand.half[p]
     hc = hand.centre[p]
     c = R * hc + t
@@ -417,6 +434,9 @@ def piece_vs_mesh(
     ic = hand.inner_centre[p]
     ih = hand.inner_half[p] - wp.vec3d(eps, eps, eps)
     inner = (not solid) and hand.plane_count[p] > 0 and ih[0] > wp.float64(0.0) and ih[1] > wp.float64(0.0) and ih[2] > wp.float64(0.0)
+    # a mesh whose every body is too thick to fit inside the piece, once it has a point deep inside the
+    # piece, must cross its surface (each body is connected): then inside means OVERLAP, not apart
+    certain = (not solid) and hand.plane_count[p] > 0 and min_body_width > hand.max_fit_width[p] + eps
     result = int(SEPARATED)
     stack = wp.vector(length=48, dtype=wp.int32)
     stack[0] = scene.root[m]
@@ -438,9 +458,14 @@ def piece_vs_mesh(
                 el[0] * wp.abs(Rt[2, 0]) + el[1] * wp.abs(Rt[2, 1]) + el[2] * wp.abs(Rt[2, 2]),
             )
             if wp.abs(cg[0]) + eg[0] < ih[0] and wp.abs(cg[1]) + eg[1] < ih[1] and wp.abs(cg[2]) + eg[2] < ih[2]:
+                if certain:
+                    return OVERLAP  # a node holds at least one triangle
                 continue
             # the node's ball against the piece's distance grid: wholly inside or wholly outside
-            if _ball_inside_or_outside(hand, p, cg + ic, wp.length(el), eps):
+            side = _ball_side(hand, p, cg + ic, wp.length(el), eps)
+            if side == -1 and certain:
+                return OVERLAP
+            if side != 0:
                 continue
         count = scene.count[node]
         first = scene.first[node]
@@ -458,7 +483,7 @@ def piece_vs_mesh(
             if solid:
                 r = box_triangle(a - hc, b - hc, d - hc, h, eps)
             else:
-                r = triangle_vs_piece(hand, p, a, b, d, eps)
+                r = triangle_vs_piece(hand, p, a, b, d, certain, eps)
             if r == OVERLAP:
                 return OVERLAP
             if r == UNDECIDED:
@@ -475,6 +500,7 @@ def hand_vs_meshes(
     T_mesh_world: wp.array(dtype=wp.mat44d),
     world_lo: wp.array(dtype=wp.vec3d),
     world_hi: wp.array(dtype=wp.vec3d),
+    body_width: wp.array(dtype=wp.float64),
     sphere: wp.vec4d,
     eps: wp.float64,
     stop_at_first: int,
@@ -509,7 +535,7 @@ def hand_vs_meshes(
         R = wp.mat33d(T[0, 0], T[0, 1], T[0, 2], T[1, 0], T[1, 1], T[1, 2], T[2, 0], T[2, 1], T[2, 2])
         t = wp.vec3d(T[0, 3], T[1, 3], T[2, 3])
         for p in range(hand.solid.shape[0]):
-            r = piece_vs_mesh(hand, p, scene, m, R, t, eps)
+            r = piece_vs_mesh(hand, p, scene, m, R, t, body_width[m], eps)
             status[n, p, m] = wp.int8(r)
             if r == OVERLAP:
                 if stop_at_first != 0:

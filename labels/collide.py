@@ -172,6 +172,39 @@ def _cell_grid(planes: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.n
     return origin, GRID_CELL, cells, sdf.reshape(tuple(dims))
 
 
+def _min_width(vertices: np.ndarray, planes: np.ndarray) -> float:
+    """The smallest width (m) of a convex body along its face normals (an upper bound of its true minimum
+    width, so a body whose every width exceeds it cannot fit inside)."""
+    proj = np.asarray(vertices, dtype=np.float64) @ planes[:, :3].T
+    return float((proj.max(axis=0) - proj.min(axis=0)).min())
+
+
+def _body_width(mesh: trimesh.Trimesh) -> float:
+    """A width (m) below which none of the mesh's bodies fits: twice the radius of the largest ball inside
+    the convex hull of its thinnest closed body, scaled down by 0.1 %; 0 if a body is not closed.
+
+    A body is closed and connected, so if it has a point deep inside a convex piece that it cannot fit
+    in, its surface crosses the piece's surface.
+    """
+    from scipy.optimize import linprog
+
+    if len(mesh.faces) == 0:
+        return 0.0
+    widths = []
+    for body in mesh.split(only_watertight=False):
+        if not body.is_watertight:
+            return 0.0
+        hull = body.convex_hull
+        n = hull.face_normals
+        d = np.einsum("ij,ij->i", n, hull.triangles[:, 0])
+        # the Chebyshev centre: maximise r with n . c + r <= d
+        res = linprog([0, 0, 0, -1], A_ub=np.c_[n, np.ones(len(n))], b_ub=d, bounds=[(None, None)] * 3 + [(0, None)])
+        if not res.success:
+            return 0.0
+        widths.append(2 * res.x[3])
+    return 0.999 * min(widths)
+
+
 def _inner_box(planes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """An axis-aligned box inside the convex region ``n . x <= d`` of ``planes (F, 4)``: centre, half-sizes.
 
@@ -229,6 +262,9 @@ class _Hand:
         s.plane_first = wp.array(np.r_[0, np.cumsum(counts)[:-1]].astype(np.int32), dtype=wp.int32, device=device)
         all_planes = np.concatenate(planes) if counts.sum() else np.zeros((1, 4))
         s.planes = wp.array(all_planes, dtype=wp.vec4d, device=device)
+        s.max_fit_width = wp.array(
+            np.array([_min_width(p.vertices, q) if len(q) else 0.0 for p, q in zip(self.pieces, planes)]), dtype=wp.float64, device=device
+        )
         inner = [_inner_box(q) if len(q) else np.zeros((2, 3)) for q in planes]
         s.inner_centre = wp.array(np.array([c for c, _ in inner]), dtype=wp.vec3d, device=device)
         s.inner_half = wp.array(np.array([h for _, h in inner]), dtype=wp.vec3d, device=device)
@@ -385,11 +421,15 @@ class MeshCollider:
                 if len(mesh.faces):
                     v = np.asarray(mesh.vertices, dtype=np.float64) @ pose[:3, :3].T + pose[:3, 3]
                     lo[k], hi[k] = v.min(axis=0), v.max(axis=0)
+            widths = {}
+            for mesh in distinct:
+                widths[id(mesh)] = _body_width(mesh)
             self._scene = (
                 trees,
                 wp.array(np.linalg.inv(self.poses), dtype=wp.mat44d, device=self.device),
                 wp.array(lo, dtype=wp.vec3d, device=self.device),
                 wp.array(hi, dtype=wp.vec3d, device=self.device),
+                wp.array(np.array([widths[id(m)] for m in self._meshes]), dtype=wp.float64, device=self.device),
             )
         return self._scene
 
@@ -428,7 +468,7 @@ class MeshCollider:
 
         n = len(T_world_gripper)
         wp = init_warp()
-        scene, T_mesh_world, world_lo, world_hi = self._scene_struct()
+        scene, T_mesh_world, world_lo, world_hi, body_width = self._scene_struct()
         dev = self.device
 
         T_all = wp.array(T_world_gripper, dtype=wp.mat44d, device=dev)
@@ -447,6 +487,7 @@ class MeshCollider:
                     T_mesh_world,
                     world_lo,
                     world_hi,
+                    body_width,
                     hand.sphere,
                     wp.float64(EPS),
                     int(stop_at_first),

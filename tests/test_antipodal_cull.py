@@ -242,3 +242,23 @@ def test_a_mesh_without_faces_touches_nothing():
     assert got.tolist() == [[False, True]]
     assert not MeshCollider([trimesh.Trimesh()], [np.eye(4)]).in_collision(panda(), T).any()
     assert MeshCollider([trimesh.Trimesh(), box], [np.eye(4), np.eye(4)]).collide(panda(), T).tolist() == [[False, True]]
+
+
+def test_a_body_wholly_inside_the_hand_touches_nothing_but_a_thick_one_does():
+    """FCL's mesh-vs-mesh semantics: a small ball wholly inside the hand body touches no surface; a ball
+    too thick to fit, with its centre in the same place, crosses it (the shortcut for bodies that cannot
+    fit inside a piece is sound)."""
+    g = panda()
+    palm = g.collision_pieces()[0]
+    centre = palm.bounds.mean(axis=0)
+    small = trimesh.creation.icosphere(subdivisions=2, radius=0.01)
+    thick = trimesh.creation.icosphere(subdivisions=3, radius=0.045)  # 9 cm across: cannot fit in the 6 cm body
+    poses = [trimesh.transformations.translation_matrix(centre + [0.5 * k, 0, 0]) for k in range(2)]
+    T = np.tile(np.eye(4), (2, 1, 1))
+    T[1, 0, 3] = 0.5
+    collider = MeshCollider([small, thick], poses)
+    got = collider.collide(g, T)
+    ref = _fcl_hand([small, thick], poses, T, g)
+    np.testing.assert_array_equal(got, ref)
+    assert got[0].tolist() == [False, False] and got[1].tolist() == [False, True]
+    assert collider.collide(panda("boxes"), T)[0, 0]  # solid boxes: the small ball is in the box
