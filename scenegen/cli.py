@@ -470,7 +470,6 @@ def _label_grasps(args) -> int:
 
 
 def _sample_grasps(args) -> int:
-    from scenegen.assets import load_asset
     from scenegen.pipeline import grasp_file_for, relative_mesh_file, sample_object_grasps
     from labels import panda, write_grasp_file
 
@@ -478,7 +477,7 @@ def _sample_grasps(args) -> int:
     out = Path(args.out)
     rng = np.random.default_rng(args.seed)
     o = _object_options(args)
-    asset = load_asset(args.mesh, scale=o.scale, size=o.size, random_size=o.random_size, rng=rng, repair=o.repair, keep_largest=o.keep_largest, mesh_root=o.mesh_root)
+    asset = o.load(args.mesh, rng=rng)
     root = Path(o.mesh_root) if o.mesh_root else out.resolve().parent.parent
     mesh_file = relative_mesh_file(args.mesh, root)
     gripper = panda(args.hand)

@@ -121,13 +121,11 @@ def _object_key(source: str) -> str:
 def _object_task(job: tuple[str, dict, str]) -> dict:
     """Sample (and optionally label) one object's grasps and write them to ``DIR/objects/`` (a worker)."""
     from labels import write_grasp_file
-    from scenegen.assets import load_asset
-    from scenegen.pipeline import grasp_file_for, object_grasp_seed, sample_object_grasps
+    from scenegen.pipeline import ObjectOptions, grasp_file_for, object_grasp_seed, sample_object_grasps
 
     out, spec_json, source = job
     spec = DatasetSpec.from_json(spec_json)
-    o = spec.object_options
-    asset = load_asset(source, mesh_root=o.get("mesh_root"), scale=o.get("scale"), size=o.get("size"), repair=o.get("repair", False))
+    asset = ObjectOptions(**spec.object_options).load(source)  # not random_size: that has no objects phase
     path = Path(out) / "objects" / f"{_object_key(source)}.h5"
     if asset.grasps is not None:  # an ACRONYM file brings its own
         return {"source": source, "file": None, "scale": asset.scale}
@@ -143,11 +141,12 @@ def _object_task(job: tuple[str, dict, str]) -> dict:
 def _load_object_grasps(out: Path, spec: DatasetSpec, objects: dict) -> None:
     """Fill this worker's grasp cache from the object files (keys as :func:`scenegen.pipeline.build_scene` uses)."""
     from labels import read_grasp_file
+    from scenegen.pipeline import grasp_cache_key
 
     for source, entry in objects.items():
         if not entry.get("file"):
             continue
-        key = (source, round(entry["scale"], 12), spec.grasps_per_object, spec.seed)
+        key = grasp_cache_key(source, entry["scale"], spec.grasps_per_object, spec.seed, spec.hand)
         if key not in _worker_cache:
             _worker_cache[key] = read_grasp_file(out / entry["file"]).grasps
 

@@ -29,7 +29,8 @@ DEMO_SOURCES = tuple(f"demo:{n}" for n in DEMO_OBJECTS)
 
 @dataclass(frozen=True)
 class ObjectOptions:
-    """How object meshes are loaded: scale (one of scale / size / random_size), repair, mesh root."""
+    """How object meshes are loaded: scale (one of scale / size / random_size), repair, keep the largest
+    body, mesh root. The one record every command (make-scene, make-dataset, sample-grasps) loads with."""
 
     scale: float | None = None
     size: float | None = None
@@ -37,6 +38,28 @@ class ObjectOptions:
     repair: bool = False
     keep_largest: bool = False
     mesh_root: str | None = None
+
+    def load(self, source: str | os.PathLike[str], *, rng: np.random.Generator | None = None) -> ObjectAsset:
+        """Load one object source (mesh file, ACRONYM .h5, ``demo:NAME``) with these options.
+
+        Args:
+            rng: the size draw of ``random_size`` (required then).
+        """
+        return load_asset(
+            source,
+            mesh_root=self.mesh_root,
+            scale=self.scale,
+            size=self.size,
+            random_size=self.random_size,
+            rng=rng,
+            repair=self.repair,
+            keep_largest=self.keep_largest,
+        )
+
+
+def grasp_cache_key(source: str, scale: float, num: int, seed: int, hand: str) -> tuple:
+    """The key of an object's sampled grasps in a grasp cache: they depend on these alone."""
+    return (str(source), round(float(scale), 12), int(num), int(seed), str(hand))
 
 
 @dataclass(frozen=True)
@@ -139,16 +162,7 @@ def _load_objects(request: SceneRequest, rng: np.random.Generator, asset_cache: 
     for src in picks:
         key = (src, o)
         if o.random_size or key not in cache:
-            asset = load_asset(
-                src,
-                mesh_root=o.mesh_root,
-                scale=o.scale,
-                size=o.size,
-                random_size=o.random_size,
-                rng=rng,
-                repair=o.repair,
-                keep_largest=o.keep_largest,
-            )
+            asset = o.load(src, rng=rng)
             if o.random_size:
                 assets.append(asset)
                 continue
@@ -203,7 +217,7 @@ def build_scene(
         gripper = panda(request.hand)
 
         def key(a: ObjectAsset) -> tuple:
-            return (a.source, round(a.scale, 12), request.grasps_per_object, grasp_seed, request.hand)
+            return grasp_cache_key(a.source, a.scale, request.grasps_per_object, grasp_seed, request.hand)
 
         for o in scene.placed:
             a = o.asset

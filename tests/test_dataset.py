@@ -221,3 +221,29 @@ def test_files_honour_the_umask(tmp_path):
         assert (tmp_path / "b.txt").stat().st_mode & 0o777 == 0o600
     finally:
         os.umask(old)
+
+
+def test_keep_largest_reaches_the_objects_phase(tmp_path):
+    """make-dataset loads objects with the same options record as make-scene: a two-body mesh with
+    keep_largest gets its grasps sampled once in the objects phase, and the scenes use those grasps."""
+    from labels import read_grasp_file
+
+    a = trimesh.creation.box(extents=[0.05, 0.04, 0.03])
+    b = trimesh.creation.box(extents=[0.01, 0.01, 0.01])
+    b.apply_translation([0.2, 0, 0])
+    mesh = tmp_path / "two_bodies.stl"
+    trimesh.util.concatenate([a, b]).export(mesh)
+    spec = DatasetSpec(objects=(str(mesh),), supports=("demo:table",), objects_per_scene=(1, 1), views=0,
+                       grasps_per_object=50, object_options={"keep_largest": True})
+    ex = LocalExecutor(1)
+    try:
+        generate_dataset(tmp_path / "ds", spec, 2, executor=ex)
+    finally:
+        ex.close()
+    manifest = json.loads((tmp_path / "ds" / "manifest.json").read_text())
+    entry = manifest["objects"][str(mesh)]
+    assert entry["file"] and not manifest["failed"]
+    grasps = read_grasp_file(tmp_path / "ds" / entry["file"]).grasps.transforms
+    for s in Dataset(tmp_path / "ds"):
+        (o,) = s.scene.placed
+        np.testing.assert_allclose(o.grasps.transforms, o.T_world_object @ grasps, atol=1e-12)
