@@ -17,7 +17,7 @@ import numpy as np
 import trimesh
 
 from labels import GraspSet, bvh_model, read_grasp_file
-from scenegen.errors import MeshError
+from scenegen.errors import MeshError, UsageError
 
 __all__ = [
     "ObjectAsset",
@@ -406,19 +406,19 @@ def choose_scale(
     """
     given = [scale is not None, size is not None, bool(random_size)]
     if sum(given) > 1:
-        raise ValueError(f"{where}: give at most one of scale, size and random size")
+        raise UsageError(f"{where}: give at most one of scale, size and random size")
     extent = float(np.max(mesh.extents))
     if scale is not None:
         if not (np.isfinite(scale) and scale > 0):
-            raise ValueError(f"{where}: scale must be a positive number, got {scale}")
+            raise UsageError(f"{where}: scale must be a positive number, got {scale}")
         return float(scale)
     if size is not None:
         if not (np.isfinite(size) and size > 0):
-            raise ValueError(f"{where}: size must be a positive length in metres, got {size}")
+            raise UsageError(f"{where}: size must be a positive length in metres, got {size}")
         return float(size) / extent
     if random_size:
         if rng is None:
-            raise ValueError("random size needs a numpy Generator")
+            raise UsageError("random size needs a numpy Generator")
         return float(rng.uniform(*SIZE_RANGE)) / extent
     return 1.0
 

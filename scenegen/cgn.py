@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from labels import atomic_output, panda
+from scenegen.errors import DatasetError
 
 __all__ = ["export_contact_graspnet", "finger_contacts", "CGN_SUPPORT"]
 
@@ -71,7 +72,7 @@ def export_contact_graspnet(dataset_dir: str | os.PathLike[str], out: str | os.P
     for name, item in zip(ds.names, ds):
         scene = item.scene
         if scene.support.asset.source != CGN_SUPPORT:
-            raise ValueError(
+            raise DatasetError(
                 f"{item.path}: support {scene.support.asset.source!r}; Contact-GraspNet's loader assumes its own table, "
                 f"so make the dataset with --support {CGN_SUPPORT}"
             )

@@ -12,9 +12,12 @@ import logging
 import os
 import sys
 import time
+import traceback
 from pathlib import Path
 
 import numpy as np
+
+from scenegen.errors import UsageError
 
 log = logging.getLogger("scenegen")
 
@@ -107,10 +110,13 @@ def _add_hand_option(p: argparse.ArgumentParser) -> None:
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="scenegen", description="Physically labelled grasp datasets: objects, grasps, scenes.")
-    p.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    p.add_argument("-v", "--verbose", action="store_true", help="log debug messages; on an error, print its traceback")
+    # -v also after the subcommand: the subcommand's copy leaves the value alone unless given
+    verbose = argparse.ArgumentParser(add_help=False)
+    verbose.add_argument("-v", "--verbose", action="store_true", default=argparse.SUPPRESS, help="log debug messages; on an error, print its traceback")
     sub = p.add_subparsers(dest="command", required=True)
 
-    m = sub.add_parser("make-scene", help="place objects on a support and write the scene with its grasps")
+    m = sub.add_parser("make-scene", parents=[verbose], help="place objects on a support and write the scene with its grasps")
     m.add_argument("--support", default="demo:table", help="support mesh (default: the demo table)")
     m.add_argument("--support-scale", type=_positive(), metavar="F", help="scale factor of the support mesh")
     m.add_argument("--objects", nargs="+", metavar="PATH", help="mesh files, ACRONYM .h5 grasp files or demo:NAME (default: the demo objects)")
@@ -130,7 +136,7 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("--ply", action="store_true", help="also write each view's point cloud as .ply")
     m.add_argument("--view", action="store_true", help="open the new scene in the web viewer (Ctrl-C stops it)")
 
-    r = sub.add_parser("render", help="render views of an existing scene file")
+    r = sub.add_parser("render", parents=[verbose], help="render views of an existing scene file")
     r.add_argument("scene", metavar="SCENE.h5")
     r.add_argument("--views", type=_int_in(1, MAX_VIEWS), default=4, metavar="N", help=f"views to render (1 to {MAX_VIEWS})")
     r.add_argument("--out", required=True, metavar="DIR")
@@ -138,7 +144,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--rgb", action="store_true", help="also render colour images")
     r.add_argument("--ply", action="store_true", help="also write each view's point cloud as .ply")
 
-    s = sub.add_parser("sample-grasps", help="sample antipodal grasps of a mesh into an ACRONYM .h5 file")
+    s = sub.add_parser("sample-grasps", parents=[verbose], help="sample antipodal grasps of a mesh into an ACRONYM .h5 file")
     s.add_argument("mesh", help="mesh file or demo:NAME")
     s.add_argument("--num", type=_int_in(1, MAX_GRASPS), default=2000, help=f"grasps to sample (1 to {MAX_GRASPS})")
     s.add_argument("--out", required=True, metavar="OBJECT.h5")
@@ -148,7 +154,7 @@ def _parser() -> argparse.ArgumentParser:
     _add_hand_option(s)
     _add_object_options(s)
 
-    d = sub.add_parser("make-dataset", help="generate many scenes with grasps and views (resumable, parallel)")
+    d = sub.add_parser("make-dataset", parents=[verbose], help="generate many scenes with grasps and views (resumable, parallel)")
     d.add_argument("--out", required=True, metavar="DIR")
     d.add_argument("--scenes", type=_int_in(1, MAX_SCENES), required=True, metavar="N", help=f"scenes to make (1 to {MAX_SCENES})")
     d.add_argument("--views", type=_int_in(0, MAX_VIEWS), default=2, metavar="V", help=f"views per scene (at most {MAX_VIEWS})")
@@ -166,17 +172,17 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("--backend", choices=("local", "dask"), default="local")
     d.add_argument("--scheduler", metavar="ADDRESS", help="join this Dask scheduler (default: a local cluster on 127.0.0.1)")
 
-    ex = sub.add_parser("export", help="export a dataset for a grasp network's training loader")
+    ex = sub.add_parser("export", parents=[verbose], help="export a dataset for a grasp network's training loader")
     ex.add_argument("dataset", metavar="DIR")
     ex.add_argument("--format", choices=("contact-graspnet",), required=True)
     ex.add_argument("--out", required=True, metavar="CGN_ROOT")
 
-    st = sub.add_parser("stats", help="dataset statistics as JSON and a figure")
+    st = sub.add_parser("stats", parents=[verbose], help="dataset statistics as JSON and a figure")
     st.add_argument("dataset", metavar="DIR")
     st.add_argument("--plot", metavar="stats.png")
     st.add_argument("--json", metavar="stats.json", help="default: <DIR>/stats.json")
 
-    vw = sub.add_parser("view", help="open a scene .h5, a grasp .h5 or a mesh in the web viewer")
+    vw = sub.add_parser("view", parents=[verbose], help="open a scene .h5, a grasp .h5 or a mesh in the web viewer")
     vw.add_argument("path")
     vw.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; 0.0.0.0 exposes it to the network)")
     vw.add_argument("--port", type=int, default=8080)
@@ -184,7 +190,7 @@ def _parser() -> argparse.ArgumentParser:
     vw.add_argument("--max-grasps", type=_positive(int), default=200, help="grasps drawn per group at first")
     vw.add_argument("--mesh-root", metavar="DIR", help="root that ACRONYM object/file paths are relative to")
 
-    lg = sub.add_parser("label-grasps", help="label grasps of ACRONYM .h5 files with the Warp shake simulator")
+    lg = sub.add_parser("label-grasps", parents=[verbose], help="label grasps of ACRONYM .h5 files with the Warp shake simulator")
     lg.add_argument("grasp_files", nargs="+", metavar="OBJECT.h5|DIR",
                     help="grasp files, or folders of them; each file's other datasets are kept as they are")
     lg.add_argument("--relabel", action="store_true", help="label every grasp, not only those without a label")
@@ -204,9 +210,9 @@ def _make_scene(args) -> int:
     from scenegen.scene_io import export_scene_mesh, save_scene
 
     if args.out and not args.out.endswith(".h5"):
-        raise ValueError(f"--out {args.out}: the scene file must end in .h5")
+        raise UsageError(f"--out {args.out}: the scene file must end in .h5")
     if args.export and Path(args.export).suffix.lower() not in (".glb", ".obj"):
-        raise ValueError(f"--export {args.export}: must end in .glb or .obj")
+        raise UsageError(f"--export {args.export}: must end in .glb or .obj")
     t0 = time.perf_counter()
     request = SceneRequest(
         support=args.support,
@@ -254,12 +260,12 @@ def _sources(items: list[str] | None, default: tuple[str, ...], suffixes: tuple[
         elif p.is_dir():
             found = sorted(str(f) for f in p.rglob("*") if f.suffix.lower() in suffixes)
             if not found:
-                raise ValueError(f"{p}: no mesh or .h5 files in this folder")
+                raise UsageError(f"{p}: no mesh or .h5 files in this folder")
             out.extend(found)
         elif p.is_file():
             out.append(str(p))
         else:
-            raise ValueError(f"{p}: no such file or folder")
+            raise UsageError(f"{p}: no such file or folder")
     return tuple(out)
 
 
@@ -490,6 +496,22 @@ def _sample_grasps(args) -> int:
     return 0
 
 
+def _expected_errors() -> tuple[type[BaseException], ...]:
+    """The errors that report bad input (one line, exit 2): the packages' own, and the file system's.
+    Anything else is a bug and ends in a traceback."""
+    from labels import GraspFileError, GraspSamplingError
+    from scenegen.errors import ScenegenError
+
+    errors: list[type[BaseException]] = [ScenegenError, GraspFileError, GraspSamplingError, OSError]
+    try:
+        from render.renderer import RenderError
+    except ImportError:  # pragma: no cover - render's own imports are light
+        pass
+    else:
+        errors.append(RenderError)
+    return tuple(errors)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``scenegen`` command."""
     args = _parser().parse_args(argv)
@@ -509,12 +531,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("scenegen: interrupted", file=sys.stderr)
         return 130
-    except (ValueError, OSError, KeyError, RuntimeError) as e:
-        msg = str(e)
-        if isinstance(e, KeyError):  # str(KeyError("x")) is "'x'"
-            msg = msg.strip("'\"")
-        msg = msg or e.__class__.__name__
-        print(f"scenegen: error: {msg}", file=sys.stderr)
+    except _expected_errors() as e:  # evaluated only when something was raised
+        if args.verbose:
+            traceback.print_exc()
+        print(f"scenegen: error: {str(e) or e.__class__.__name__}", file=sys.stderr)
         return 2
 
 

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from labels import HAND_MODELS, atomic_output, panda
-from scenegen.errors import ScenegenError
+from scenegen.errors import DatasetError, ScenegenError, UsageError
 
 __all__ = ["DatasetSpec", "generate_dataset", "Dataset", "DatasetScene", "scene_seed", "MANIFEST"]
 
@@ -74,13 +74,13 @@ class DatasetSpec:
     def __post_init__(self) -> None:
         lo, hi = self.objects_per_scene
         if not (0 <= lo <= hi):
-            raise ValueError(f"objects per scene must be a range min <= max with min >= 0, got {self.objects_per_scene}")
+            raise UsageError(f"objects per scene must be a range min <= max with min >= 0, got {self.objects_per_scene}")
         if not self.objects or not self.supports:
-            raise ValueError("a dataset needs at least one object source and one support")
+            raise UsageError("a dataset needs at least one object source and one support")
         if self.hand not in HAND_MODELS:
-            raise ValueError(f"hand model {self.hand!r} is not one of {HAND_MODELS}")
+            raise UsageError(f"hand model {self.hand!r} is not one of {HAND_MODELS}")
         if self.views < 0:
-            raise ValueError(f"views must be >= 0, got {self.views}")
+            raise UsageError(f"views must be >= 0, got {self.views}")
 
     def to_json(self) -> dict:
         d = dataclasses.asdict(self)
@@ -210,9 +210,15 @@ def _read_manifest(out: Path) -> dict | None:
     if not path.exists():
         return None
     try:
-        return json.loads(path.read_text())
+        manifest = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as e:
-        raise ValueError(f"{path}: unreadable manifest ({e})") from None
+        raise DatasetError(f"{path}: unreadable manifest ({e})") from None
+    if not isinstance(manifest, dict) or not isinstance(manifest.get("done"), dict):
+        raise DatasetError(f"{path}: not a scenegen dataset manifest (no 'done' table)")
+    version = manifest.get("format_version", 0)
+    if not isinstance(version, int) or version > FORMAT_VERSION:
+        raise DatasetError(f"{path}: dataset format version {version} is newer than this reader ({FORMAT_VERSION})")
+    return manifest
 
 
 def _write_manifest(out: Path, manifest: dict) -> None:
@@ -284,7 +290,7 @@ def _generate(out: Path, spec: DatasetSpec, scenes: int, *, executor, progress) 
     """:func:`generate_dataset`'s work, under the folder lock."""
     manifest = _read_manifest(out) or {"format_version": FORMAT_VERSION, "spec": spec.to_json(), "done": {}, "failed": {}}
     if manifest.get("spec") != spec.to_json():
-        raise ValueError(f"{out}: holds a dataset made with other options; use another --out or the same options")
+        raise DatasetError(f"{out}: holds a dataset made with other options; use another --out or the same options")
     todo = []
     for k in range(scenes):
         name = f"{k:06d}"
@@ -399,7 +405,7 @@ class Dataset:
         self.path = Path(path)
         manifest = _read_manifest(self.path)
         if manifest is None:
-            raise ValueError(f"{self.path}: not a dataset (no {MANIFEST})")
+            raise DatasetError(f"{self.path}: not a dataset (no {MANIFEST})")
         self.manifest = manifest
         self.names = sorted(manifest["done"])
 

@@ -12,6 +12,7 @@ import numpy as np
 import trimesh
 
 from scenegen.assets import ObjectAsset, check_mesh, choose_scale
+from scenegen.errors import MeshError
 
 __all__ = ["DEMO_OBJECTS", "demo_mesh", "demo_asset", "demo_table"]
 
@@ -103,7 +104,7 @@ def _cached_mesh(name: str) -> trimesh.Trimesh:
 def demo_mesh(name: str) -> trimesh.Trimesh:
     """A copy of the demo mesh ``name`` (one of :data:`DEMO_OBJECTS` or ``"table"``), metres."""
     if name not in _BUILDERS:
-        raise ValueError(f"demo:{name}: no such demo asset (have {', '.join(_BUILDERS)})")
+        raise MeshError(f"demo:{name}: no such demo asset (have {', '.join(_BUILDERS)})")
     return _cached_mesh(name).copy()
 
 

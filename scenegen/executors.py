@@ -14,6 +14,8 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from typing import Any, Protocol
 
+from scenegen.errors import UsageError
+
 __all__ = ["Executor", "LocalExecutor", "DaskExecutor", "make_executor"]
 
 log = logging.getLogger(__name__)
@@ -44,7 +46,7 @@ class LocalExecutor:
 
     def __init__(self, workers: int = 1) -> None:
         if workers < 1:
-            raise ValueError(f"workers must be >= 1, got {workers}")
+            raise UsageError(f"workers must be >= 1, got {workers}")
         self.workers = workers
         # spawned children read these at start-up, before any library sizes its thread pool (the
         # initializer alone is too late: a child re-imports the parent's main module first)
@@ -116,4 +118,4 @@ def make_executor(backend: str, *, workers: int = 1, scheduler: str | None = Non
         return LocalExecutor(workers)
     if backend == "dask":
         return DaskExecutor(workers, scheduler)
-    raise ValueError(f"backend must be 'local' or 'dask', got {backend!r}")
+    raise UsageError(f"backend must be 'local' or 'dask', got {backend!r}")

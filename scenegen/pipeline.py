@@ -17,6 +17,7 @@ import numpy as np
 from labels import GraspFile, GraspSamplingError, GraspSet, Gripper, ObjectInfo, panda, sample_antipodal
 from scenegen.assets import ObjectAsset, load_asset
 from scenegen.demo import DEMO_OBJECTS
+from scenegen.errors import UsageError
 from scenegen.placement import PlacementOptions
 from scenegen.scene import Scene, add_scene_grasps, make_scene
 
@@ -148,12 +149,12 @@ def grasp_file_for(asset: ObjectAsset, grasps: GraspSet, *, mesh_file: str, grip
 def _load_objects(request: SceneRequest, rng: np.random.Generator, asset_cache: dict | None = None) -> list[ObjectAsset]:
     sources = list(request.objects)
     if not sources:
-        raise ValueError("no objects given")
+        raise UsageError("no objects given")
     if request.num_objects is None:
         picks = sources
     else:
         if request.num_objects < 0:
-            raise ValueError(f"--num-objects must be >= 0, got {request.num_objects}")
+            raise UsageError(f"--num-objects must be >= 0, got {request.num_objects}")
         picks = [sources[i] for i in rng.integers(0, len(sources), size=request.num_objects)]
     o = request.object_options
     # assets (and what they cache: stable poses, BVH) are reused across scenes when sizes are not random
@@ -246,5 +247,5 @@ def relative_mesh_file(mesh: str | os.PathLike[str], root: str | os.PathLike[str
         return text
     m, r = Path(mesh).resolve(), Path(root).resolve()
     if not m.is_relative_to(r):
-        raise ValueError(f"{mesh}: not under the mesh root {r} (give --mesh-root)")
+        raise UsageError(f"{mesh}: not under the mesh root {r} (give --mesh-root)")
     return m.relative_to(r).as_posix()

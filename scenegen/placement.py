@@ -18,6 +18,7 @@ import numpy as np
 import shapely
 
 from scenegen.assets import ObjectAsset
+from scenegen.errors import UsageError
 from scenegen.support import SupportSurface
 
 __all__ = ["PlacementOptions", "PlacementFailure", "Placer", "yaw_matrix"]
@@ -48,15 +49,15 @@ class PlacementOptions:
 
     def __post_init__(self) -> None:
         if self.placement not in ("gaussian", "uniform"):
-            raise ValueError(f"placement must be 'gaussian' or 'uniform', got {self.placement!r}")
+            raise UsageError(f"placement must be 'gaussian' or 'uniform', got {self.placement!r}")
         if self.orientation not in ("stable", "upright"):
-            raise ValueError(f"orientation must be 'stable' or 'upright', got {self.orientation!r}")
+            raise UsageError(f"orientation must be 'stable' or 'upright', got {self.orientation!r}")
         if not (self.gaussian_std > 0 and np.isfinite(self.gaussian_std)):
-            raise ValueError(f"gaussian std must be a positive length in metres, got {self.gaussian_std}")
+            raise UsageError(f"gaussian std must be a positive length in metres, got {self.gaussian_std}")
         if not self.lift >= 0:
-            raise ValueError(f"lift must be >= 0, got {self.lift}")
+            raise UsageError(f"lift must be >= 0, got {self.lift}")
         if self.max_attempts < 1:
-            raise ValueError(f"max attempts must be >= 1, got {self.max_attempts}")
+            raise UsageError(f"max attempts must be >= 1, got {self.max_attempts}")
 
 
 @dataclass
@@ -103,7 +104,7 @@ class Placer:
         options: PlacementOptions,
     ) -> None:
         if not surfaces:
-            raise ValueError("no surfaces to place on")
+            raise UsageError("no surfaces to place on")
         self.surfaces = surfaces
         self.options = options
         areas = np.array([s.area for s in surfaces])

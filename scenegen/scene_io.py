@@ -30,7 +30,7 @@ from shapely.geometry import Polygon
 from labels import atomic_output, check_rigid
 from labels.h5read import open_h5
 from scenegen.assets import ObjectAsset
-from scenegen.errors import SceneFileError
+from scenegen.errors import SceneFileError, UsageError
 from scenegen.placement import PlacementFailure
 from scenegen.scene import Scene, SceneGrasps, SceneObject
 from scenegen.support import SupportSurface
@@ -106,6 +106,13 @@ def _read(group: h5py.Group, name: str, path: Path, shape: tuple | None = None) 
     return v
 
 
+def _attr(group: h5py.Group, name: str, path: Path):
+    """An attribute of ``group``, or a SceneFileError naming the file, group and attribute."""
+    if name not in group.attrs:
+        raise SceneFileError(f"{path}: group {group.name!r} has no attribute {name!r}")
+    return group.attrs[name]
+
+
 def load_scene(path: str | os.PathLike[str]) -> Scene:
     """Read a scene ``.h5`` written by :func:`save_scene`.
 
@@ -170,15 +177,22 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
             surfaces.append(
                 SupportSurface(
                     Polygon(_read(g, "polygon", path, (None, 2))),
-                    float(g.attrs["height"]),
-                    float(g.attrs["facet_area"]),
-                    float(g.attrs["free_height"]),
+                    float(_attr(g, "height", path)),
+                    float(_attr(g, "facet_area", path)),
+                    float(_attr(g, "free_height", path)),
                 )
             )
         failures = []
         for k in sorted(f.get("failures", {}), key=int):
-            a = f["failures"][k].attrs
-            failures.append(PlacementFailure(str(a["name"]), str(a["source"]), int(a["attempts"]), json.loads(a["reasons"])))
+            g = f["failures"][k]
+            failures.append(
+                PlacementFailure(
+                    str(_attr(g, "name", path)),
+                    str(_attr(g, "source", path)),
+                    int(_attr(g, "attempts", path)),
+                    json.loads(_attr(g, "reasons", path)),
+                )
+            )
         seed = int(f.attrs.get("seed", -1))
         hand_model = f.attrs.get("hand_model")
     return Scene(objects, surfaces, None if seed < 0 else seed, failures, None if hand_model is None else str(hand_model))
@@ -189,7 +203,7 @@ def export_scene_mesh(path: str | os.PathLike[str], scene: Scene) -> Path:
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in (".glb", ".obj"):
-        raise ValueError(f"{path}: export format must be .glb or .obj, got {suffix!r}")
+        raise UsageError(f"{path}: export format must be .glb or .obj, got {suffix!r}")
     with atomic_output(path) as tmp:
         data = scene.to_trimesh().export(file_type=suffix[1:], **({"include_texture": False} if suffix == ".obj" else {}))
         tmp.write_bytes(data if isinstance(data, bytes) else data.encode("utf-8"))

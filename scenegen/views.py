@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from labels import atomic_output
+from scenegen.errors import UsageError, ViewFileError
 from scenegen.scene import Scene
 
 __all__ = ["SUPPORT_ID", "instance_ids", "render_items", "scene_cameras", "render_views", "write_view", "read_view"]
@@ -152,10 +153,13 @@ def read_view(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
         with np.load(path, allow_pickle=False) as z:
             data = {k: z[k] for k in z.files}
     except (OSError, ValueError, zipfile.BadZipFile) as e:
-        raise ValueError(f"{path}: not a readable view file ({e})") from None
+        raise ViewFileError(f"{path}: not a readable view file ({e})") from None
     missing = {"depth", "mask", "K", "T_world_camera", "points_world", "point_ids"} - set(data)
     if missing:
-        raise ValueError(f"{path}: missing arrays {sorted(missing)}")
+        raise ViewFileError(f"{path}: missing arrays {sorted(missing)}")
+    version = int(data["format_version"]) if "format_version" in data else 0
+    if version > VIEW_FORMAT_VERSION:
+        raise ViewFileError(f"{path}: view format version {version} is newer than this reader ({VIEW_FORMAT_VERSION})")
     return data
 
 
@@ -181,7 +185,7 @@ def render_views(
     from render import Renderer, write_point_cloud
 
     if count < 1:
-        raise ValueError(f"views must be >= 1, got {count}")
+        raise UsageError(f"views must be >= 1, got {count}")
     cameras = scene_cameras(scene, count, rng=rng, **camera_options)
     palette = _palette(len(scene.objects) + 1)
     paths = []

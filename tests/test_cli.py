@@ -229,3 +229,22 @@ def test_counts_and_seeds_are_bounded(tmp_path):
     with h5py.File(out) as f:
         assert int(f.attrs["seed"]) == 2**63 - 1
     assert "at most 1000" in run("make-scene", "--help").stdout
+
+
+def test_errors_one_line_or_traceback_with_v_anywhere_and_bugs_are_not_swallowed(tmp_path):
+    """Bad input: one line, exit 2; -v before or after the subcommand adds the traceback. A bug (an
+    error that is not the packages' own) is not turned into a one-line message."""
+    for args in (["make-scene", "--support", "nothing.obj"], ["-v", "make-scene", "--support", "nothing.obj"],
+                 ["make-scene", "-v", "--support", "nothing.obj"]):
+        r = run(*args, "--out", str(tmp_path / "x.h5"))
+        assert r.returncode == 2
+        assert r.stderr.strip().splitlines()[-1] == "scenegen: error: nothing.obj: no such file"
+        assert ("Traceback" in r.stderr) == ("-v" in args)
+    code = (
+        "import sys, scenegen.cli as c\n"
+        "def bug(args):\n    raise KeyError('a bug')\n"
+        "c._make_scene = bug\n"
+        "sys.exit(c.main(['make-scene']))\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1 and "KeyError: 'a bug'" in r.stderr and "Traceback" in r.stderr

@@ -59,3 +59,41 @@ def test_export_glb_and_obj(tmp_path, mug_table_scene):
     with pytest.raises(ValueError, match=".ply"):
         export_scene_mesh(tmp_path / "s.ply", mug_table_scene)
     assert not (tmp_path / "s.ply").exists()
+
+
+def test_readers_check_format_versions_and_raise_their_own_errors(tmp_path):
+    """A newer view file, a newer or foreign manifest, a scene file missing an attribute: each reader
+    refuses with its own error naming the file."""
+    import json
+
+    import h5py
+    import numpy as np
+
+    from scenegen import Dataset, SceneFileError, load_scene, make_scene, save_scene, demo_asset
+    from scenegen.errors import DatasetError, ViewFileError
+    from scenegen.views import VIEW_FORMAT_VERSION, read_view
+
+    view = tmp_path / "v.npz"
+    arrays = {k: np.zeros((2, 2)) for k in ("depth", "mask", "K", "T_world_camera", "points_world", "point_ids")}
+    np.savez(view, format_version=np.array(VIEW_FORMAT_VERSION + 1), **arrays)
+    with pytest.raises(ViewFileError, match=f"{view}: view format version {VIEW_FORMAT_VERSION + 1} is newer"):
+        read_view(view)
+    np.savez(view, format_version=np.array(VIEW_FORMAT_VERSION), **arrays)
+    assert set(read_view(view)) >= set(arrays)
+
+    ds = tmp_path / "ds"
+    ds.mkdir()
+    (ds / "manifest.json").write_text(json.dumps({"format_version": 99, "done": {}}))
+    with pytest.raises(DatasetError, match="dataset format version 99 is newer"):
+        Dataset(ds)
+    (ds / "manifest.json").write_text(json.dumps([1, 2]))
+    with pytest.raises(DatasetError, match="not a scenegen dataset manifest"):
+        Dataset(ds)
+
+    scene = make_scene(demo_asset("table"), [demo_asset("box")], rng=np.random.default_rng(0))
+    path = tmp_path / "s.h5"
+    save_scene(path, scene)
+    with h5py.File(path, "a") as f:
+        del f["surfaces/0"].attrs["height"]
+    with pytest.raises(SceneFileError, match="group '/surfaces/0' has no attribute 'height'"):
+        load_scene(path)
