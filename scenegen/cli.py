@@ -108,6 +108,11 @@ def _add_hand_option(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_server_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--host", default="127.0.0.1", help="viewer address to bind (default 127.0.0.1; 0.0.0.0 exposes it to the network)")
+    p.add_argument("--port", type=_int_in(1, 65535), default=8080, help="viewer port (default 8080); a taken port is an error")
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="scenegen", description="Physically labelled grasp datasets: objects, grasps, scenes.")
     p.add_argument("-v", "--verbose", action="store_true", help="log debug messages; on an error, print its traceback")
@@ -126,6 +131,7 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("--free-height", type=_positive(), metavar="METRES", help="use every surface with this much free height above (shelves)")
     m.add_argument("--grasps", type=_int_in(1, MAX_GRASPS), default=2000, metavar="N", help=f"grasps sampled per object without grasps (1 to {MAX_GRASPS})")
     m.add_argument("--no-grasps", action="store_true", help="do not sample or cull grasps")
+    m.add_argument("--label", action="store_true", help="label sampled grasps with the Warp shake simulator (objects from ACRONYM files keep theirs)")
     _add_hand_option(m)
     m.add_argument("--seed", type=_int_in(0, MAX_SEED), default=0, help="random seed, 0 to 2^63-1 (files store it as int64)")
     m.add_argument("--out", default="scene.h5", metavar="PATH.h5", help="the scene file (default scene.h5)")
@@ -135,6 +141,7 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("--rgb", action="store_true", help="also render colour images")
     m.add_argument("--ply", action="store_true", help="also write each view's point cloud as .ply")
     m.add_argument("--view", action="store_true", help="open the new scene in the web viewer (Ctrl-C stops it)")
+    _add_server_options(m)
 
     r = sub.add_parser("render", parents=[verbose], help="render views of an existing scene file")
     r.add_argument("scene", metavar="SCENE.h5")
@@ -146,7 +153,8 @@ def _parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("sample-grasps", parents=[verbose], help="sample antipodal grasps of a mesh into an ACRONYM .h5 file")
     s.add_argument("mesh", help="mesh file or demo:NAME")
-    s.add_argument("--num", type=_int_in(1, MAX_GRASPS), default=2000, help=f"grasps to sample (1 to {MAX_GRASPS})")
+    s.add_argument("--grasps", type=_int_in(1, MAX_GRASPS), default=2000, metavar="N", help=f"grasps to sample (1 to {MAX_GRASPS})")
+    s.add_argument("--num", dest="grasps", type=_int_in(1, MAX_GRASPS), default=argparse.SUPPRESS, help=argparse.SUPPRESS)  # old name
     s.add_argument("--out", required=True, metavar="OBJECT.h5")
     s.add_argument("--seed", type=_int_in(0, MAX_SEED), default=0, help="random seed, 0 to 2^63-1")
     s.add_argument("--label", action="store_true", help="also label the grasps with the Warp shake simulator")
@@ -159,9 +167,12 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("--scenes", type=_int_in(1, MAX_SCENES), required=True, metavar="N", help=f"scenes to make (1 to {MAX_SCENES})")
     d.add_argument("--views", type=_int_in(0, MAX_VIEWS), default=2, metavar="V", help=f"views per scene (at most {MAX_VIEWS})")
     d.add_argument("--objects", nargs="+", metavar="PATH", help="mesh/.h5 files or folders of them, or demo:NAME (default: the demo objects)")
-    d.add_argument("--supports", nargs="+", metavar="PATH", help="support meshes or folders (default: demo:table; demo:cgn_table for Contact-GraspNet)")
-    d.add_argument("--support-scale", type=_positive(), metavar="F")
-    d.add_argument("--objects-per-scene", type=int, nargs=2, default=(3, 6), metavar=("MIN", "MAX"))
+    d.add_argument("--support", nargs="+", metavar="PATH", help="support meshes or folders, one drawn per scene (default: demo:table; demo:cgn_table for Contact-GraspNet)")
+    d.add_argument("--supports", dest="support", nargs="+", default=argparse.SUPPRESS, help=argparse.SUPPRESS)  # old name
+    d.add_argument("--support-scale", type=_positive(), metavar="F", help="scale factor of the support meshes")
+    d.add_argument("--num-objects", type=_int_in(0, MAX_OBJECTS), nargs="+", default=(3, 6), metavar="N",
+                   help=f"objects per scene: N, or MIN MAX for a count drawn per scene (default 3 6; at most {MAX_OBJECTS})")
+    d.add_argument("--objects-per-scene", dest="num_objects", type=_int_in(0, MAX_OBJECTS), nargs=2, default=argparse.SUPPRESS, help=argparse.SUPPRESS)  # old name
     d.add_argument("--grasps", type=_int_in(1, MAX_GRASPS), default=2000, metavar="N", help=f"grasps sampled per object without grasps (1 to {MAX_GRASPS})")
     d.add_argument("--label", action="store_true", help="label sampled grasps with the Warp shake simulator")
     _add_hand_option(d)
@@ -184,8 +195,7 @@ def _parser() -> argparse.ArgumentParser:
 
     vw = sub.add_parser("view", parents=[verbose], help="open a scene .h5, a grasp .h5 or a mesh in the web viewer")
     vw.add_argument("path")
-    vw.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; 0.0.0.0 exposes it to the network)")
-    vw.add_argument("--port", type=int, default=8080)
+    _add_server_options(vw)
     vw.add_argument("--export", metavar="PAGE.html", help="write a self-contained HTML page instead of serving")
     vw.add_argument("--max-grasps", type=_positive(int), default=200, help="grasps drawn per group at first")
     vw.add_argument("--mesh-root", metavar="DIR", help="root that ACRONYM object/file paths are relative to")
@@ -225,6 +235,7 @@ def _make_scene(args) -> int:
         grasps_per_object=args.grasps,
         seed=args.seed,
         sample_grasps=not args.no_grasps,
+        label=args.label,
         hand=args.hand,
     )
     scene = build_scene(request, progress=lambda msg: log.info("%s", msg))
@@ -244,7 +255,7 @@ def _make_scene(args) -> int:
         print(f"grasps: {n_grasps} in the scene, {n_free} collision-free")
     print(f"wrote {args.out}" + (f" and {args.export}" if args.export else "") + f" in {dt:.2f} s")
     if args.view:
-        _serve(args.out, host="127.0.0.1", port=8080, max_grasps=200)
+        _serve(args.out, host=args.host, port=args.port, max_grasps=200)
     return 0
 
 
@@ -269,6 +280,16 @@ def _sources(items: list[str] | None, default: tuple[str, ...], suffixes: tuple[
     return tuple(out)
 
 
+def _count_range(values) -> tuple[int, int]:
+    """``--num-objects N`` or ``--num-objects MIN MAX`` as a (MIN, MAX) range."""
+    values = list(values)
+    if len(values) == 1:
+        return values[0], values[0]
+    if len(values) != 2 or values[0] > values[1]:
+        raise UsageError(f"--num-objects takes N or MIN MAX with MIN <= MAX, got {' '.join(map(str, values))}")
+    return values[0], values[1]
+
+
 def _make_dataset(args) -> int:
     from tqdm import tqdm
 
@@ -279,9 +300,9 @@ def _make_dataset(args) -> int:
 
     spec = DatasetSpec(
         objects=_sources(args.objects, DEMO_SOURCES, MESH_SUFFIXES + (".h5",)),
-        supports=_sources(args.supports, ("demo:table",), MESH_SUFFIXES),
+        supports=_sources(args.support, ("demo:table",), MESH_SUFFIXES),
         support_scale=args.support_scale,
-        objects_per_scene=tuple(args.objects_per_scene),
+        objects_per_scene=_count_range(args.num_objects),
         views=args.views,
         grasps_per_object=args.grasps,
         label=args.label,
@@ -312,7 +333,14 @@ def _export(args) -> int:
     from scenegen.cgn import export_contact_graspnet
 
     files = export_contact_graspnet(args.dataset, args.out)
-    print(f"wrote {len(files)} scenes for Contact-GraspNet to {args.out}")
+    grasps = 0
+    for f in files:
+        with np.load(f) as z:
+            grasps += len(z["grasp_transforms"])
+    print(f"wrote {len(files)} scenes with {grasps} successful collision-free grasps for Contact-GraspNet to {args.out}")
+    if files and grasps == 0:
+        print(f"scenegen: warning: no grasp of {args.dataset} is a labelled success, so the exported scenes hold no grasps "
+              "(make the dataset with --label, or from ACRONYM files with FleX labels)", file=sys.stderr)
     return 0
 
 
@@ -326,8 +354,9 @@ def _stats(args) -> int:
     m = stats["object_success_rate"]
     free = stats["collision_free_fraction"]
     hands = ", ".join(f"{k} {v}" for k, v in sorted(stats["hand_models"].items())) or "none"
+    success = f"mean success rate {m['mean']:.3f}" if m["count"] else "no labelled grasps (make the dataset with --label)"
     print(f"{stats['scenes']} scenes, {stats['objects_per_scene'].get('mean', 0):.1f} objects per scene, "
-          f"mean success rate {m.get('mean', float('nan')):.3f}, "
+          f"{success}, "
           f"collision-free {'n/a' if free is None else f'{free:.3f}'} of {stats['scene_grasps']} scene grasps "
           f"(hand models: {hands}); wrote {json_path}" + (f" and {args.plot}" if args.plot else ""))
     return 0
@@ -487,7 +516,7 @@ def _sample_grasps(args) -> int:
     root = Path(o.mesh_root) if o.mesh_root else out.resolve().parent.parent
     mesh_file = relative_mesh_file(args.mesh, root)
     gripper = panda(args.hand)
-    grasps = sample_object_grasps(asset, num=args.num, rng=rng, gripper=gripper)
+    grasps = sample_object_grasps(asset, num=args.grasps, rng=rng, gripper=gripper)
     gf = grasp_file_for(asset, grasps, mesh_file=mesh_file, gripper=gripper)
     write_grasp_file(out, gf)
     print(f"wrote {len(grasps)} grasps of {args.mesh} (scale {asset.scale:.6g}) to {out} in {time.perf_counter() - t0:.2f} s")
@@ -501,8 +530,9 @@ def _expected_errors() -> tuple[type[BaseException], ...]:
     Anything else is a bug and ends in a traceback."""
     from labels import GraspFileError, GraspSamplingError
     from scenegen.errors import ScenegenError
+    from viewer.content import ViewerError
 
-    errors: list[type[BaseException]] = [ScenegenError, GraspFileError, GraspSamplingError, OSError]
+    errors: list[type[BaseException]] = [ScenegenError, GraspFileError, GraspSamplingError, ViewerError, OSError]
     try:
         from render.renderer import RenderError
     except ImportError:  # pragma: no cover - render's own imports are light

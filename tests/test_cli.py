@@ -95,7 +95,7 @@ def test_bad_option_values(tmp_path):
 
 def test_sample_grasps_command(tmp_path):
     out = tmp_path / "grasps" / "box.h5"
-    r = run("sample-grasps", "demo:box", "--num", "100", "--out", str(out))
+    r = run("sample-grasps", "demo:box", "--grasps", "100", "--out", str(out))
     assert r.returncode == 0, r.stderr
     from labels import read_grasp_file
 
@@ -106,7 +106,7 @@ def test_sample_grasps_command(tmp_path):
 
 def test_sample_and_label_grasps(tmp_path):
     out = tmp_path / "grasps" / "cube.h5"
-    r = run("sample-grasps", "demo:cylinder", "--num", "12", "--out", str(out), "--label")
+    r = run("sample-grasps", "demo:cylinder", "--grasps", "12", "--out", str(out), "--label")
     assert r.returncode == 0, r.stderr
     from labels import read_grasp_file
 
@@ -114,6 +114,7 @@ def test_sample_and_label_grasps(tmp_path):
     warp = gf.grasps.qualities["warp"]
     assert "flex" not in gf.grasps.qualities
     assert set(np.unique(warp["object_in_gripper"])) <= {0, 1}
+    assert warp["object_in_gripper"].sum() >= 1  # some grasps of the cylinder hold: a labeller of all zeros fails
     assert np.isfinite(warp["object_motion_during_closing_linear"]).all()
     r = run("label-grasps", str(out))
     assert r.returncode == 0 and "already labelled" in r.stdout
@@ -143,6 +144,8 @@ def test_label_grasps_reports_agreement_with_flex(tmp_path, mug_h5):
     q = read_grasp_file(path).grasps.qualities
     a = agreement(q["warp"]["object_in_gripper"], q["flex"]["object_in_gripper"])
     assert a.n == 20
+    # real labels, not a constant: both classes, and most of FleX's successes found
+    assert 0 < q["warp"]["object_in_gripper"].sum() < 20 and a.recall >= 0.6 and a.accuracy >= 0.6
     assert f"against 'flex' (success = positive) on {a.summary()}" in r.stdout
     # by default each grasp runs 5 times; the stored label is the vote (held in at least 4 of 5)
     w = q["warp"]
@@ -203,8 +206,8 @@ def test_label_grasps_rebuilds_an_object_made_with_keep_largest(tmp_path):
     mesh = tmp_path / "meshes" / "two.obj"
     trimesh.util.concatenate([a, b]).export(mesh)
     out = tmp_path / "grasps" / "two.h5"
-    assert run("sample-grasps", str(mesh), "--num", "6", "--out", str(out)).returncode == 2  # two bodies
-    r = run("sample-grasps", str(mesh), "--keep-largest", "--num", "6", "--out", str(out))
+    assert run("sample-grasps", str(mesh), "--grasps", "6", "--out", str(out)).returncode == 2  # two bodies
+    r = run("sample-grasps", str(mesh), "--keep-largest", "--grasps", "6", "--out", str(out))
     assert r.returncode == 0, r.stderr
     assert read_grasp_file(out).object.keep_largest
     r = run("label-grasps", str(out), "--trials", "1", "--workers", "1")
@@ -248,3 +251,45 @@ def test_errors_one_line_or_traceback_with_v_anywhere_and_bugs_are_not_swallowed
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 1 and "KeyError: 'a bug'" in r.stderr and "Traceback" in r.stderr
+
+
+def test_one_vocabulary_and_old_names_still_work(tmp_path):
+    """--grasps is the grasp count in every command (sample-grasps' old --num still works); make-scene
+    --label labels sampled grasps; make-dataset takes --support and --num-objects like make-scene."""
+    from labels import read_grasp_file
+    from scenegen import Dataset, load_scene
+
+    a, b = tmp_path / "a.h5", tmp_path / "b.h5"
+    assert run("sample-grasps", "demo:box", "--grasps", "7", "--out", str(a)).returncode == 0
+    assert run("sample-grasps", "demo:box", "--num", "7", "--out", str(b)).returncode == 0
+    assert a.read_bytes() == b.read_bytes() and len(read_grasp_file(a).grasps) == 7
+    r = run("make-scene", "--objects", "demo:cylinder", "--grasps", "10", "--label", "--out", str(tmp_path / "s.h5"))
+    assert r.returncode == 0, r.stderr
+    (o,) = load_scene(tmp_path / "s.h5").placed
+    assert o.grasps.source == "warp" and (o.grasps.label >= 0).all() and o.grasps.label.sum() > 0
+    ds = tmp_path / "ds"
+    r = run("make-dataset", "--out", str(ds), "--scenes", "1", "--views", "0", "--workers", "1", "--grasps", "20",
+            "--objects", "demo:box", "--support", "demo:table", "--num-objects", "2")
+    assert r.returncode == 0, r.stderr
+    assert len(Dataset(ds)[0].scene.placed) == 2
+    r = run("stats", str(ds))
+    assert r.returncode == 0 and "no labelled grasps (make the dataset with --label)" in r.stdout
+    r = run("make-dataset", "--out", str(tmp_path / "ds2"), "--scenes", "1", "--num-objects", "3", "2")
+    assert r.returncode == 2 and "--num-objects takes N or MIN MAX with MIN <= MAX, got 3 2" in r.stderr
+
+
+def test_view_refuses_a_taken_port_and_export_prints_no_banner(tmp_path):
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        r = run("view", str(tmp_path / "none.h5"), "--port", str(port))
+        assert r.returncode == 2 and "no such file" in r.stderr
+        scene = tmp_path / "s.h5"
+        assert run("make-scene", "--no-grasps", "--objects", "demo:box", "--out", str(scene)).returncode == 0
+        r = run("view", str(scene), "--port", str(port))
+        assert r.returncode == 2 and f"cannot serve on 127.0.0.1:{port}" in r.stderr and "--port" in r.stderr
+    r = run("view", str(scene), "--export", str(tmp_path / "v.html"))
+    assert r.returncode == 0 and r.stdout.strip() == f"wrote {tmp_path / 'v.html'}" and "viser" not in r.stdout + r.stderr

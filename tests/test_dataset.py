@@ -97,7 +97,7 @@ def test_failing_scene_is_recorded_and_the_run_goes_on(tmp_path):
 def test_resume_after_a_killed_run(reference, tmp_path):
     out = tmp_path / "k"
     args = [sys.executable, "-m", "scenegen.cli", "make-dataset", "--out", str(out), "--scenes", "3", "--views", "1",
-            "--grasps", "100", "--objects", "demo:mug", "demo:box", "demo:cylinder", "--objects-per-scene", "2", "3",
+            "--grasps", "100", "--objects", "demo:mug", "demo:box", "demo:cylinder", "--num-objects", "2", "3",
             "--seed", "5", "--workers", "1"]
     proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     t0 = time.time()

@@ -104,7 +104,7 @@ def test_every_command_on_a_mesh_from_the_wild(tmp_path, name):
     mesh = _write(tmp_path, name)
     grasps = tmp_path / "grasps" / (mesh.stem + ".h5")
     scene = tmp_path / "scene.h5"
-    r, t = run("sample-grasps", str(mesh), *options, "--num", "20", "--out", str(grasps))
+    r, t = run("sample-grasps", str(mesh), *options, "--grasps", "20", "--out", str(grasps))
     assert t < TIME_BOUND
     if error is not None:
         assert r.returncode == 2 and error in r.stderr and "Traceback" not in r.stderr, r.stderr

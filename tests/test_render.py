@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-render = pytest.importorskip("render")
-o3d = pytest.importorskip("open3d")
+import open3d as o3d  # noqa: F401  (required: a broken install fails here instead of skipping)
+import render  # noqa: F401
 
 from render import Camera, Renderer, RenderError, RenderItem, look_at, realsense_d435  # noqa: E402
 from scenegen import demo_asset, demo_table, make_scene  # noqa: E402
@@ -82,7 +82,18 @@ def test_same_seed_same_images(scene, renderer, tmp_path):
 
 
 def test_cameras_are_free_and_look_at_the_table(scene):
-    cams = scene_cameras(scene, 20, rng=np.random.default_rng(3))
+    """Every camera centre is outside every object and keeps the clearance to every surface (checked with
+    trimesh's own queries), above the table and looking down."""
+    import trimesh
+
+    clearance = 0.05
+    cams = scene_cameras(scene, 20, rng=np.random.default_rng(3), clearance=clearance)
+    centres = np.array([c.T_world_camera[:3, 3] for c in cams])
+    for o in scene.objects:
+        mesh = o.mesh_world
+        assert not mesh.contains(centres).any()
+        _, dist, _ = trimesh.proximity.closest_point(mesh, centres)
+        assert (dist >= clearance - 1e-9).all(), (o.name, dist.min())
     for c in cams:
         assert c.T_world_camera[2, 3] > scene.surfaces[0].height  # above the table
         fwd = c.T_world_camera[:3, 2]

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import trimesh
 
-pytest.importorskip("warp")
+import warp  # noqa: F401,E402  (required: a broken install fails here instead of skipping)
 
 from labels import panda  # noqa: E402
 from sim import ShakeConfig, shake  # noqa: E402

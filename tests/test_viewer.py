@@ -7,11 +7,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-playwright = pytest.importorskip("playwright.sync_api")
-pytest.importorskip("viser")
+import playwright.sync_api as playwright  # required (the test extra): a broken install fails, not skips
+import viser  # noqa: F401
+
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-if not Path(CHROMIUM).exists():
-    pytest.skip("Debian's chromium is not installed (apt-get install chromium)", allow_module_level=True)
+if not Path(CHROMIUM).exists():  # setup.sh installs it: its absence is a broken install
+    raise RuntimeError("Debian's chromium is not installed (apt-get install chromium; setup.sh does it)")
 
 from viewer import LABEL_COLORS, Viewer, ViewerOptions, content_from_path, export_html  # noqa: E402
 

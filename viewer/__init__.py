@@ -3,9 +3,21 @@
 Reads scenegen and labels records; computes no labels. viser loads only when a viewer starts.
 """
 
-from viewer.content import LABEL_COLORS, LABELS, GraspGroup, MeshItem, ViewContent, ViewItem, content_from_path
+from viewer.content import LABEL_COLORS, LABELS, GraspGroup, MeshItem, ViewContent, ViewerError, ViewItem, content_from_path
 
-__all__ = ["LABELS", "LABEL_COLORS", "MeshItem", "GraspGroup", "ViewItem", "ViewContent", "content_from_path", "Viewer", "ViewerOptions", "export_html"]
+__all__ = [
+    "LABELS",
+    "LABEL_COLORS",
+    "MeshItem",
+    "GraspGroup",
+    "ViewItem",
+    "ViewContent",
+    "ViewerError",
+    "content_from_path",
+    "Viewer",
+    "ViewerOptions",
+    "export_html",
+]
 
 
 def __getattr__(name):

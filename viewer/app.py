@@ -71,6 +71,8 @@ class Viewer:
 
         self.content = content
         self.options = options
+        if server is None:
+            _check_port_free(options.host, options.port)
         self.server = server or viser.ViserServer(host=options.host, port=options.port, verbose=False)
         self.state = _State(objects={g.object_name: True for g in content.grasps}, max_grasps=options.max_grasps)
         self._marker = panda().marker_mesh(radius=0.0015, sections=5)
@@ -221,6 +223,22 @@ class Viewer:
             self.server.stop()
 
 
+def _check_port_free(host: str, port: int) -> None:
+    """Raise :class:`viewer.ViewerError` if ``host:port`` cannot be bound (viser would silently take the
+    next port instead); port 0 (any free port) always passes."""
+    import socket
+
+    from viewer.content import ViewerError
+
+    if port == 0:
+        return
+    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind((host, port))
+        except OSError as e:
+            raise ViewerError(f"cannot serve on {host}:{port}: {e.strerror or e} (give another --port)") from None
+
+
 def export_html(content: ViewContent, path: str | Path, *, options: ViewerOptions = ViewerOptions()) -> Path:
     """Write a self-contained HTML page of the view that opens with no server (file:// included).
 
@@ -228,19 +246,24 @@ def export_html(content: ViewContent, path: str | Path, *, options: ViewerOption
     recording to the client's playback mode through a blob URL.
     """
     import base64
+    import contextlib
     import importlib.resources
+    import io
 
     import viser
 
     from labels import atomic_output
 
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    try:
-        serializer = server.get_scene_serializer()
-        Viewer(content, ViewerOptions(host="127.0.0.1", port=0, max_grasps=options.max_grasps, environment_map=options.environment_map, shadows=options.shadows), server=server)
-        data = serializer.serialize()
-    finally:
-        server.stop()
+    # a private server on a free port only records the scene: its banner (viser prints one whatever
+    # `verbose` says) would name a port nobody can use, so it goes nowhere
+    with contextlib.redirect_stdout(io.StringIO()):
+        server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+        try:
+            serializer = server.get_scene_serializer()
+            Viewer(content, ViewerOptions(host="127.0.0.1", port=0, max_grasps=options.max_grasps, environment_map=options.environment_map, shadows=options.shadows), server=server)
+            data = serializer.serialize()
+        finally:
+            server.stop()
     client = (importlib.resources.files("viser") / "client" / "build" / "index.html").read_text(encoding="utf-8")
     boot = (
         "<script>(function(){if(new URLSearchParams(location.search).get('playbackPath'))return;"

@@ -114,15 +114,23 @@ def _from_grasp_file(path: Path, mesh_root: str | os.PathLike[str] | None) -> Vi
     )
 
 
+class ViewerError(ValueError):
+    """A file the viewer cannot show, or a viewer that cannot start (the port is taken)."""
+
+
 def content_from_path(path: str | os.PathLike[str], *, mesh_root: str | None = None) -> ViewContent:
-    """Read a scene ``.h5``, an ACRONYM grasp ``.h5`` or a bare mesh into :class:`ViewContent`."""
+    """Read a scene ``.h5``, an ACRONYM grasp ``.h5`` or a bare mesh into :class:`ViewContent`.
+
+    Raises:
+        ViewerError: the file is missing or not HDF5 (scene and grasp files raise their own readers' errors).
+    """
     from labels.h5read import open_h5
 
     path = Path(path)
     if not path.is_file():
-        raise ValueError(f"{path}: no such file")
+        raise ViewerError(f"{path}: no such file")
     if path.suffix.lower() == ".h5":
-        with open_h5(path, ValueError) as f:
+        with open_h5(path, ViewerError) as f:
             is_scene = f.attrs.get("format") == "scenegen-scene"
         return _from_scene(path) if is_scene else _from_grasp_file(path, mesh_root)
     from scenegen.assets import load_mesh
