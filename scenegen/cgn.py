@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from labels import atomic_output, panda
+from labels import Gripper, atomic_output, panda
 from scenegen.errors import DatasetError
 
 __all__ = ["export_contact_graspnet", "finger_contacts", "CGN_SUPPORT"]
@@ -30,17 +30,25 @@ log = logging.getLogger(__name__)
 CGN_SUPPORT = "demo:cgn_table"
 
 
-def finger_contacts(mesh_world, T_world_grasps: np.ndarray, *, aperture: float | None = None, tcp_depth: float | None = None):
+def finger_contacts(
+    mesh_world,
+    T_world_grasps: np.ndarray,
+    *,
+    gripper: Gripper | None = None,
+    aperture: float | None = None,
+    tcp_depth: float | None = None,
+):
     """Where each finger first touches the object when closing along the grasp's x axis.
 
-    Rays from each open finger's inner face at the grasp centre, towards the other finger.
+    Rays from each open finger's inner face at the grasp centre, towards the other finger; the aperture
+    and the grasp centre's depth are the gripper's (default the Panda) unless given.
 
     Returns:
         ``(N, 2, 3)`` contacts (+x finger, -x finger) and ``(N,)`` bool: both found.
     """
     from labels.raycast import RayCaster
 
-    g = panda()
+    g = gripper or panda()
     half = (aperture or g.max_aperture) / 2
     depth = g.tcp_depth if tcp_depth is None else tcp_depth
     caster = RayCaster(mesh_world)
@@ -55,12 +63,19 @@ def finger_contacts(mesh_world, T_world_grasps: np.ndarray, *, aperture: float |
     return np.stack([pts[:n], pts[n:]], axis=1), hit[:n] & hit[n:]
 
 
-def export_contact_graspnet(dataset_dir: str | os.PathLike[str], out: str | os.PathLike[str]) -> list[Path]:
+def export_contact_graspnet(
+    dataset_dir: str | os.PathLike[str], out: str | os.PathLike[str], *, gripper: Gripper | None = None
+) -> list[Path]:
     """Export every finished scene of a dataset; returns the written scene files.
 
+    Args:
+        gripper: the gripper of the dataset's grasps (default the Panda), for the finger contacts.
+
     Raises:
-        ValueError: a scene's support is not ``demo:cgn_table`` (the loader assumes that table).
+        DatasetError: a scene's support is not ``demo:cgn_table`` (the loader assumes that table), or its
+            grasps were culled for another gripper.
     """
+    gripper = gripper or panda()
     from scenegen.dataset import Dataset
 
     ds = Dataset(dataset_dir)
@@ -76,6 +91,8 @@ def export_contact_graspnet(dataset_dir: str | os.PathLike[str], out: str | os.P
                 f"{item.path}: support {scene.support.asset.source!r}; Contact-GraspNet's loader assumes its own table, "
                 f"so make the dataset with --support {CGN_SUPPORT}"
             )
+        if scene.hand_model is not None and scene.hand_model.split("/")[0] != gripper.name:
+            raise DatasetError(f"{item.path}: grasps of gripper {scene.hand_model!r}, not {gripper.name!r}")
         paths, scales, transforms, grasps, contacts, ends = [], [], [], [], [], []
         for o in scene.placed:
             rel = f"meshes/{name}_{o.name}.obj"
@@ -89,7 +106,7 @@ def export_contact_graspnet(dataset_dir: str | os.PathLike[str], out: str | os.P
             transforms.append(T)
             if o.grasps is not None and o.grasps.success.any():
                 G = o.grasps.transforms[o.grasps.success]
-                c, ok = finger_contacts(o.mesh_world, G)
+                c, ok = finger_contacts(o.mesh_world, G, gripper=gripper)
                 grasps.append(G[ok])
                 contacts.append(c[ok])
             ends.append(sum(len(g) for g in grasps))

@@ -106,62 +106,164 @@ def _near_any(p: wp.vec3, a_lo: wp.vec3, a_hi: wp.vec3, b_lo: wp.vec3, b_hi: wp.
     return _inside_grown(p, a_lo, a_hi, grow) or _inside_grown(p, b_lo, b_hi, grow) or _inside_grown(p, c_lo, c_hi, grow)
 
 
+@wp.struct
+class Hand:
+    """The hand, gripper frame (m): palm box, finger box size (thickness, width, length) and z range,
+    the fully open finger gap, and the shake's rotation pivot (the grasp centre)."""
+
+    palm_lo: wp.vec3
+    palm_hi: wp.vec3
+    finger_size: wp.vec3
+    finger_z: wp.vec2
+    open_width: float
+    pivot: wp.vec3
+
+
+@wp.struct
+class Body:
+    """The object: mass (kg), inertia about the centre of mass in its frame (kg m^2) and its inverse,
+    Coulomb friction coefficient."""
+
+    mass: float
+    inertia_body: wp.mat33
+    inertia_body_inv: wp.mat33
+    mu: float
+
+
+@wp.struct
+class Contact:
+    """Contact model: normal stiffness (N/m) and damping (N s/m) of one point's patch, the friction
+    spring's, the touch distance (m), the finger margin (m) and edge radius (m), the distance beyond which
+    a point is skipped (m)."""
+
+    k_point: float
+    c_point: float
+    friction_k: float
+    friction_c: float
+    touch: float
+    margin: float
+    edge_radius: float
+    skip: float
+
+
+@wp.struct
+class Schedule:
+    """Closing and shaking: the grip force threshold (N) and closing speed (m/s), the step (s), the step
+    indices where closing, settling, the linear shake and the rotation end, and the shake's amplitude (m),
+    frequency (Hz) and rotation amplitude (rad)."""
+
+    force_threshold: float
+    close_speed: float
+    dt: float
+    n_close: int
+    n_shake: int
+    n_rot: int
+    n_end: int
+    amp: float
+    freq: float
+    rot_amp: float
+
+
+@wp.struct
+class Cloud:
+    """The object's surface points (relative to the centre of mass, object frame), per environment the
+    indices of the points it simulates (E, P) and their count (E,), the patch share of one point (E,), and
+    each environment's body radius (E,) (m)."""
+
+    points: wp.array(dtype=wp.vec3)
+    env_points: wp.array2d(dtype=int)
+    env_counts: wp.array(dtype=int)
+    env_share: wp.array(dtype=float)
+    body_radius: wp.array(dtype=float)
+
+
+@wp.struct
+class State:
+    """Per environment (E,): the object's pose, velocity and angular velocity, the two finger positions
+    and forces, the step index, friction anchors and near-point lists (E, P), and the scan state."""
+
+    x: wp.array(dtype=wp.vec3)
+    q: wp.array(dtype=wp.quat)
+    v: wp.array(dtype=wp.vec3)
+    w: wp.array(dtype=wp.vec3)
+    fingers: wp.array(dtype=wp.vec2)
+    finger_force: wp.array(dtype=wp.vec2)
+    step_index: wp.array(dtype=int)
+    anchors: wp.array2d(dtype=wp.vec3)
+    near: wp.array2d(dtype=int)
+    near_count: wp.array(dtype=int)
+    scan_x: wp.array(dtype=wp.vec3)
+    scan_q: wp.array(dtype=wp.quat)
+    scan_s: wp.array(dtype=wp.vec2)
+
+
+@wp.struct
+class Records:
+    """Per environment (E,): the object's pose when closed, which fingers touch it, whether it started in
+    collision, whether its state went non-finite."""
+
+    pose_closed_x: wp.array(dtype=wp.vec3)
+    pose_closed_q: wp.array(dtype=wp.quat)
+    touches: wp.array(dtype=wp.vec2)
+    started_in_collision: wp.array(dtype=int)
+    non_finite: wp.array(dtype=int)
+
+
 @wp.kernel
-def step(
-    points: wp.array(dtype=wp.vec3),
-    env_points: wp.array2d(dtype=int),
-    env_counts: wp.array(dtype=int),
-    env_share: wp.array(dtype=float),
-    palm_lo: wp.vec3,
-    palm_hi: wp.vec3,
-    finger_size: wp.vec3,
-    finger_z: wp.vec2,
-    open_width: float,
-    pivot: wp.vec3,
-    mass: float,
-    inertia_body: wp.mat33,
-    inertia_body_inv: wp.mat33,
-    mu: float,
-    k_point: float,
-    c_point: float,
-    friction_k: float,
-    friction_c: float,
-    force_threshold: float,
-    close_speed: float,
-    dt: float,
-    n_close: int,
-    n_shake: int,
-    n_rot: int,
-    n_end: int,
-    amp: float,
-    freq: float,
-    rot_amp: float,
-    touch: float,
-    margin: float,
-    edge_radius: float,
-    skip: float,
-    body_radius: wp.array(dtype=float),
-    # state
-    x: wp.array(dtype=wp.vec3),
-    q: wp.array(dtype=wp.quat),
-    v: wp.array(dtype=wp.vec3),
-    w: wp.array(dtype=wp.vec3),
-    fingers: wp.array(dtype=wp.vec2),
-    finger_force: wp.array(dtype=wp.vec2),
-    step_index: wp.array(dtype=int),
-    anchors: wp.array2d(dtype=wp.vec3),
-    near: wp.array2d(dtype=int),
-    near_count: wp.array(dtype=int),
-    scan_x: wp.array(dtype=wp.vec3),
-    scan_q: wp.array(dtype=wp.quat),
-    scan_s: wp.array(dtype=wp.vec2),
-    # records
-    pose_closed_x: wp.array(dtype=wp.vec3),
-    pose_closed_q: wp.array(dtype=wp.quat),
-    touches: wp.array(dtype=wp.vec2),
-    started_in_collision: wp.array(dtype=int),
-    non_finite: wp.array(dtype=int),
-):
+def step(hand: Hand, body: Body, contact: Contact, schedule: Schedule, cloud: Cloud, state: State, records: Records):
+    """One time step of every environment (one thread each); the structs hold everything it reads and writes."""
+    # the structs' fields under the names the step uses
+    palm_lo = hand.palm_lo
+    palm_hi = hand.palm_hi
+    finger_size = hand.finger_size
+    finger_z = hand.finger_z
+    open_width = hand.open_width
+    pivot = hand.pivot
+    mass = body.mass
+    inertia_body = body.inertia_body
+    inertia_body_inv = body.inertia_body_inv
+    mu = body.mu
+    k_point = contact.k_point
+    c_point = contact.c_point
+    friction_k = contact.friction_k
+    friction_c = contact.friction_c
+    touch = contact.touch
+    margin = contact.margin
+    edge_radius = contact.edge_radius
+    skip = contact.skip
+    force_threshold = schedule.force_threshold
+    close_speed = schedule.close_speed
+    dt = schedule.dt
+    n_close = schedule.n_close
+    n_shake = schedule.n_shake
+    n_rot = schedule.n_rot
+    n_end = schedule.n_end
+    amp = schedule.amp
+    freq = schedule.freq
+    rot_amp = schedule.rot_amp
+    points = cloud.points
+    env_points = cloud.env_points
+    env_counts = cloud.env_counts
+    env_share = cloud.env_share
+    body_radius = cloud.body_radius
+    x = state.x
+    q = state.q
+    v = state.v
+    w = state.w
+    fingers = state.fingers
+    finger_force = state.finger_force
+    step_index = state.step_index
+    anchors = state.anchors
+    near = state.near
+    near_count = state.near_count
+    scan_x = state.scan_x
+    scan_q = state.scan_q
+    scan_s = state.scan_s
+    pose_closed_x = records.pose_closed_x
+    pose_closed_q = records.pose_closed_q
+    touches = records.touches
+    started_in_collision = records.started_in_collision
+    non_finite = records.non_finite
     e = wp.tid()
     k = step_index[e]
     if k >= n_end or non_finite[e] != 0:

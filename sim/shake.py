@@ -158,44 +158,38 @@ def _run(
         # k_point, c_point: stiffness and damping of a point that stands for the whole reference patch; each
         # environment scales them by the patch fraction its points stand for
         share = wp.array((area_per_point / config.contact_area).astype(np.float32), dtype=float)
-        args = [
-            points,
-            env_points_wp,
-            env_counts_wp,
-            share,
-            wp.vec3(*gripper.palm_boxes[0, 0]),
-            wp.vec3(*gripper.palm_boxes[0, 1]),
-            wp.vec3(*gripper.finger_size),
-            wp.vec2(gripper.finger_z[0], gripper.finger_z[1] - config.finger_tip_inset),
-            float(gripper.max_aperture),
-            wp.vec3(0.0, 0.0, gripper.tcp_depth),
-            float(mass),
-            wp.mat33(*np.asarray(inertia, dtype=np.float32).reshape(-1)),
-            wp.mat33(*np.linalg.inv(inertia).astype(np.float32).reshape(-1)),
-            float(friction),
-            float(k_point),
-            float(c_point),
-            float(k_point * config.friction_stiffness_ratio),
-            float(c_point * config.friction_stiffness_ratio),
-            float(grip),
-            float(config.close_speed),
-            float(dt),
-            n_close,
-            n_shake,
-            n_rot,
-            n_end,
-            float(config.shake_amplitude),
-            float(config.shake_frequency),
-            float(config.rotation_amplitude),
-            float(config.touch_distance),
-            float(config.finger_margin),
-            float(config.finger_edge_radius),
-            float(config.skip_distance),
-            radius,
-            x, q, v, w, fingers, finger_force, step_index, anchors,
-            st["near"], st["near_count"], st["scan_x"], st["scan_q"], st["scan_s"],
-            closed_x, closed_q, touches, started, bad,
-        ]
+        hand = _kernels.Hand()
+        hand.palm_lo, hand.palm_hi = wp.vec3(*gripper.palm_boxes[0, 0]), wp.vec3(*gripper.palm_boxes[0, 1])
+        hand.finger_size = wp.vec3(*gripper.finger_size)
+        hand.finger_z = wp.vec2(gripper.finger_z[0], gripper.finger_z[1] - config.finger_tip_inset)
+        hand.open_width = float(gripper.max_aperture)
+        hand.pivot = wp.vec3(0.0, 0.0, gripper.tcp_depth)
+        body = _kernels.Body()
+        body.mass = float(mass)
+        body.inertia_body = wp.mat33(*np.asarray(inertia, dtype=np.float32).reshape(-1))
+        body.inertia_body_inv = wp.mat33(*np.linalg.inv(inertia).astype(np.float32).reshape(-1))
+        body.mu = float(friction)
+        contact = _kernels.Contact()
+        contact.k_point, contact.c_point = float(k_point), float(c_point)
+        contact.friction_k = float(k_point * config.friction_stiffness_ratio)
+        contact.friction_c = float(c_point * config.friction_stiffness_ratio)
+        contact.touch, contact.margin = float(config.touch_distance), float(config.finger_margin)
+        contact.edge_radius, contact.skip = float(config.finger_edge_radius), float(config.skip_distance)
+        schedule = _kernels.Schedule()
+        schedule.force_threshold, schedule.close_speed, schedule.dt = float(grip), float(config.close_speed), float(dt)
+        schedule.n_close, schedule.n_shake, schedule.n_rot, schedule.n_end = n_close, n_shake, n_rot, n_end
+        schedule.amp, schedule.freq = float(config.shake_amplitude), float(config.shake_frequency)
+        schedule.rot_amp = float(config.rotation_amplitude)
+        cloud = _kernels.Cloud()
+        cloud.points, cloud.env_points, cloud.env_counts = points, env_points_wp, env_counts_wp
+        cloud.env_share, cloud.body_radius = share, radius
+        state = _kernels.State()
+        for k in ("x", "q", "v", "w", "fingers", "finger_force", "step_index", "anchors", "near", "near_count", "scan_x", "scan_q", "scan_s"):
+            setattr(state, k, st[k])
+        records = _kernels.Records()
+        records.pose_closed_x, records.pose_closed_q, records.touches = closed_x, closed_q, touches
+        records.started_in_collision, records.non_finite = started, bad
+        args = [hand, body, contact, schedule, cloud, state, records]
         launch = lambda: wp.launch(_kernels.step, dim=n, inputs=args)  # noqa: E731
         # one step to compile and load the kernel (a CUDA graph cannot capture module loading), then back
         # to the initial state; CPU runs take the same path, so the reset is exercised by every test
@@ -232,6 +226,15 @@ def _run(
     }
 
 
+def _check_gripper(gripper: Gripper) -> None:
+    """Refuse a gripper the simulator cannot model: it has one palm box and two box fingers."""
+    if len(gripper.palm_boxes) != 1:
+        raise ValueError(
+            f"gripper {gripper.name!r}: the shake simulator models one palm box, this gripper has "
+            f"{len(gripper.palm_boxes)} (merge them into one enclosing box for simulation)"
+        )
+
+
 def _check_device(device: str) -> None:
     """Raise a clear ValueError for a device name Warp cannot run here, before any work starts."""
     if not re.fullmatch(r"cpu|cuda(:\d+)?", device):
@@ -265,7 +268,8 @@ def shake(
         grasps: a :class:`labels.GraspSet` or ``(N, 4, 4)`` ``T_object_gripper``.
         config: simulation parameters.
         device: ``"cpu"`` or a CUDA device (``"cuda"``, ``"cuda:0"``).
-        gripper: the gripper (default Panda).
+        gripper: the gripper (default Panda): its palm box, finger boxes, aperture and tcp depth; one with
+            several palm boxes is refused (ValueError).
         workers: CPU processes (default: one per core); ignored on CUDA.
         batch: grasps per kernel batch on CPU (per process task).
         progress: called with the number of grasps done.
@@ -281,6 +285,7 @@ def shake(
     _check_device(device)
     T = grasps.transforms if isinstance(grasps, GraspSet) else np.asarray(grasps, dtype=np.float64).reshape(-1, 4, 4)
     gripper = gripper or panda()
+    _check_gripper(gripper)
     n = len(T)
     if n == 0:
         return {k: np.zeros(0, np.float64 if k in FLOAT_QUALITY_KEYS else np.int64) for k in QUALITY_KEYS}

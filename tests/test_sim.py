@@ -272,3 +272,16 @@ def test_point_selection_kernels_match_a_numpy_reference(device):
         assert area[i] == pytest.approx(asset.mesh.area / len(cloud) * k)
         expect = np.linalg.norm(cloud[kept] - asset.com, axis=1).max() if len(kept) else 0.0
         assert radius[i] == pytest.approx(expect, abs=1e-6)
+
+
+def test_a_gripper_the_simulator_cannot_model_is_refused():
+    """The step kernel models one palm box: a gripper with two is refused, not silently cut to the first."""
+    g = panda()
+    two_palms = dataclasses.replace(g, palm_boxes=np.concatenate([g.palm_boxes, g.palm_boxes]), _cache={})
+    box = trimesh.creation.box(extents=[0.04, 0.04, 0.04])
+
+    class Obj:
+        mesh, mass, com, inertia, friction = box, 0.1, np.zeros(3), np.eye(3) * 1e-4, 1.0
+
+    with pytest.raises(ValueError, match="models one palm box, this gripper has 2"):
+        shake(Obj, np.eye(4)[None], gripper=two_palms, workers=1)

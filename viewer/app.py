@@ -30,6 +30,7 @@ class ViewerOptions:
         max_grasps: grasps drawn per group at first (the slider changes it).
         environment_map: viser's HDRI lighting (off for software WebGL, where it is slow).
         shadows: shadows of the default lights.
+        gripper: the gripper whose marker draws each grasp (default: the Panda).
     """
 
     host: str = "127.0.0.1"
@@ -37,6 +38,7 @@ class ViewerOptions:
     max_grasps: int = 200
     environment_map: bool = True
     shadows: bool = True
+    gripper: object = None
 
 
 def _wxyz(R: np.ndarray) -> np.ndarray:
@@ -75,7 +77,7 @@ class Viewer:
             _check_port_free(options.host, options.port)
         self.server = server or viser.ViserServer(host=options.host, port=options.port, verbose=False)
         self.state = _State(objects={g.object_name: True for g in content.grasps}, max_grasps=options.max_grasps)
-        self._marker = panda().marker_mesh(radius=0.0015, sections=5)
+        self._marker = (options.gripper or panda()).marker_mesh(radius=0.0015, sections=5)
         self._grasp_nodes: dict[tuple[str, str], tuple[object, np.ndarray]] = {}
         self._lock = threading.Lock()
         self.last_click: dict | None = None
@@ -247,6 +249,7 @@ def export_html(content: ViewContent, path: str | Path, *, options: ViewerOption
     """
     import base64
     import contextlib
+    import dataclasses
     import importlib.resources
     import io
 
@@ -260,7 +263,7 @@ def export_html(content: ViewContent, path: str | Path, *, options: ViewerOption
         server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
         try:
             serializer = server.get_scene_serializer()
-            Viewer(content, ViewerOptions(host="127.0.0.1", port=0, max_grasps=options.max_grasps, environment_map=options.environment_map, shadows=options.shadows), server=server)
+            Viewer(content, dataclasses.replace(options, host="127.0.0.1", port=0), server=server)
             data = serializer.serialize()
         finally:
             server.stop()
