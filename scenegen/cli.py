@@ -388,8 +388,10 @@ def _render(scene, out_dir: str, views: int, *, seed: int, rgb: bool, ply: bool 
 
     from scenegen.views import render_views
 
+    from scenegen.seeds import scene_stream
+
     # the camera stream is its own child of the seed, so views do not change the scene's draws
-    rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(4)[3])
+    rng = scene_stream(seed, "cameras")
     t0 = time.perf_counter()
     with tqdm(total=views, desc="render", unit="view", disable=None) as bar:
         paths = render_views(scene, out_dir, views, rng=rng, rgb=rgb, clouds=ply, progress=lambda k: bar.update(1))

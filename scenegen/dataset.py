@@ -30,13 +30,16 @@ import numpy as np
 
 from labels import HAND_MODELS, atomic_output, panda
 from scenegen.errors import DatasetError, ScenegenError, UsageError
+from scenegen.seeds import scene_streams
 
 __all__ = ["DatasetSpec", "generate_dataset", "Dataset", "DatasetScene", "scene_seed", "MANIFEST"]
 
 log = logging.getLogger(__name__)
 
 MANIFEST = "manifest.json"
-FORMAT_VERSION = 1
+#: 2: the support and the object count of a scene draw from streams of their own (``scenegen.seeds``);
+#: version 1 drew them from the placement stream, so its datasets differ from version 2's for one seed.
+FORMAT_VERSION = 2
 _worker_cache: dict = {}  # per process: sampled grasps by (source, scale, num, seed)
 _asset_cache: dict = {}  # per process: loaded assets (stable poses and BVHs computed once)
 
@@ -162,10 +165,10 @@ def _scene_task(job: tuple[str, dict, int]) -> dict:
     out = Path(out)
     _load_object_grasps(out, spec, objects)
     s = scene_seed(spec.seed, k)
-    rng = np.random.default_rng(np.random.SeedSequence(s).spawn(2)[1])
-    support = spec.supports[int(rng.integers(len(spec.supports)))]
+    streams = scene_streams(s)
+    support = spec.supports[int(streams["support"].integers(len(spec.supports)))]
     lo, hi = spec.objects_per_scene
-    n = int(rng.integers(lo, hi + 1))
+    n = int(streams["object_count"].integers(lo, hi + 1))
     request = SceneRequest(
         support=support,
         support_scale=spec.support_scale,
@@ -189,7 +192,7 @@ def _scene_task(job: tuple[str, dict, int]) -> dict:
     if spec.views:
         from scenegen.views import render_views
 
-        render_views(scene, tmp, spec.views, rng=np.random.default_rng(np.random.SeedSequence(s).spawn(4)[3]))
+        render_views(scene, tmp, spec.views, rng=streams["cameras"])
     final = out / "scenes" / name
     if final.exists():
         shutil.rmtree(final)
@@ -289,6 +292,11 @@ def folder_lock(out: Path):
 def _generate(out: Path, spec: DatasetSpec, scenes: int, *, executor, progress) -> dict:
     """:func:`generate_dataset`'s work, under the folder lock."""
     manifest = _read_manifest(out) or {"format_version": FORMAT_VERSION, "spec": spec.to_json(), "done": {}, "failed": {}}
+    if manifest.get("format_version") != FORMAT_VERSION:
+        raise DatasetError(
+            f"{out}: holds a dataset of format version {manifest.get('format_version')} (this scenegen writes "
+            f"{FORMAT_VERSION}, whose scenes differ for the same seed); use another --out to make a new one"
+        )
     if manifest.get("spec") != spec.to_json():
         raise DatasetError(f"{out}: holds a dataset made with other options; use another --out or the same options")
     todo = []

@@ -18,6 +18,7 @@ from labels import GraspFile, GraspSamplingError, GraspSet, Gripper, ObjectInfo,
 from scenegen.assets import ObjectAsset, load_asset
 from scenegen.demo import DEMO_OBJECTS
 from scenegen.errors import UsageError
+from scenegen.seeds import scene_streams
 from scenegen.placement import PlacementOptions
 from scenegen.scene import Scene, add_scene_grasps, make_scene
 
@@ -198,8 +199,8 @@ def build_scene(
         asset_cache: optional dict of loaded assets (with their cached stable poses and BVHs) reused
             across scenes of one process.
     """
-    ss = np.random.SeedSequence(request.seed)
-    rng_objects, rng_place = (np.random.default_rng(s) for s in ss.spawn(2))
+    streams = scene_streams(request.seed)
+    rng_objects, rng_place = streams["objects"], streams["placement"]
     grasp_seed = request.seed if grasp_seed is None else grasp_seed
     cache = {} if grasp_cache is None else grasp_cache
     if request.support.startswith("demo:") and request.support_scale is None:

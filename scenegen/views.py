@@ -157,7 +157,7 @@ def read_view(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     missing = {"depth", "mask", "K", "T_world_camera", "points_world", "point_ids"} - set(data)
     if missing:
         raise ViewFileError(f"{path}: missing arrays {sorted(missing)}")
-    version = int(data["format_version"]) if "format_version" in data else 0
+    version = int(np.asarray(data["format_version"]).reshape(-1)[0]) if "format_version" in data else 0
     if version > VIEW_FORMAT_VERSION:
         raise ViewFileError(f"{path}: view format version {version} is newer than this reader ({VIEW_FORMAT_VERSION})")
     return data

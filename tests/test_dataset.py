@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from scenegen import Dataset
+from scenegen import Dataset, ScenegenError
 from scenegen.dataset import DatasetSpec, _sha256, generate_dataset
 from scenegen.executors import DaskExecutor, LocalExecutor
 
@@ -247,3 +247,31 @@ def test_keep_largest_reaches_the_objects_phase(tmp_path):
     for s in Dataset(tmp_path / "ds"):
         (o,) = s.scene.placed
         np.testing.assert_allclose(o.grasps.transforms, o.T_world_object @ grasps, atol=1e-12)
+
+
+def test_seed_plan_names_every_stream_and_old_datasets_are_not_resumed(tmp_path):
+    """Each kind of draw has its own child stream of the scene seed (the support choice no longer shares
+    the placement stream); make-scene's streams keep their indices; a version-1 dataset is not resumed."""
+    from scenegen.seeds import STREAMS, scene_stream, scene_streams
+
+    assert len(set(STREAMS.values())) == len(STREAMS)
+    s = 12345
+    draws = {name: g.random(4).tolist() for name, g in scene_streams(s).items()}
+    assert len({tuple(v) for v in draws.values()}) == len(STREAMS)  # no two streams alike
+    # the objects, placement and camera streams are the children make-scene always used
+    for name, (k, n) in {"objects": (0, 2), "placement": (1, 2), "cameras": (3, 4)}.items():
+        assert draws[name] == np.random.default_rng(np.random.SeedSequence(s).spawn(n)[k]).random(4).tolist()
+        assert scene_stream(s, name).random(4).tolist() == draws[name]
+    with pytest.raises(KeyError, match="no random stream 'colour'"):
+        scene_stream(s, "colour")
+    out = tmp_path / "old"
+    out.mkdir()
+    spec = DatasetSpec(objects=("demo:box",), objects_per_scene=(1, 1), views=0, grasps_per_object=20, seed=1)
+    (out / "manifest.json").write_text(json.dumps({"format_version": 1, "spec": spec.to_json(), "done": {}, "failed": {}}))
+    ex = LocalExecutor(1)
+    try:
+        with pytest.raises(ScenegenError, match="format version 1 .*use another --out"):
+            generate_dataset(out, spec, 1, executor=ex)
+    finally:
+        ex.close()
+    assert Dataset(out).manifest["format_version"] == 1  # still readable
