@@ -1,24 +1,38 @@
 """scenegen: objects, support surfaces, placement, scenes and scene files.
 
-The consumer API: :func:`load_scene` reads a scene ``.h5``; :func:`load_asset` loads an object;
-:func:`make_scene` places objects. Heavy backends (rendering, simulation, the viewer) live in their
-own packages and are not imported here.
+The package's lower floor, its records and files, is what ``import scenegen`` gives: :func:`load_scene`
+reads a scene ``.h5``; :func:`load_asset` loads an object from any source; :func:`make_scene` places
+objects; :class:`Dataset` reads a dataset. The upper floor, the application (``scenegen.pipeline``,
+``scenegen.dataset``, ``scenegen.views``, ``scenegen.cgn``, ``scenegen.stats``, ``scenegen.executors``,
+``scenegen.cli``), is imported on its own; see ``docs/layout.md``.
 """
 
-from scenegen.assets import ObjectAsset, load_asset, load_mesh
-from scenegen.dataset import Dataset, DatasetScene
+from scenegen.assets import ObjectAsset, load_mesh
+from scenegen.dataset_files import Dataset, DatasetScene
 from scenegen.demo import DEMO_OBJECTS, demo_asset, demo_table
-from scenegen.errors import MeshError, PlacementError, SceneFileError, ScenegenError, SupportError
+from scenegen.errors import (
+    DatasetError,
+    MeshError,
+    PlacementError,
+    SceneFileError,
+    ScenegenError,
+    SupportError,
+    UsageError,
+    ViewFileError,
+)
 from scenegen.placement import PlacementFailure, PlacementOptions
 from scenegen.scene import Scene, SceneGrasps, SceneObject, add_scene_grasps, make_scene
 from scenegen.scene_io import export_scene_mesh, load_scene, save_scene
+from scenegen.sources import ObjectOptions, expand_sources, load_asset
 from scenegen.support import SupportSurface, find_support_surfaces
 
 __all__ = [
     "Dataset",
     "DatasetScene",
     "ObjectAsset",
+    "ObjectOptions",
     "load_asset",
+    "expand_sources",
     "load_mesh",
     "DEMO_OBJECTS",
     "demo_asset",
@@ -28,6 +42,9 @@ __all__ = [
     "SupportError",
     "PlacementError",
     "SceneFileError",
+    "ViewFileError",
+    "DatasetError",
+    "UsageError",
     "PlacementOptions",
     "PlacementFailure",
     "Scene",

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from labels import GraspSet, bvh_model, read_grasp_file
+from labels import GraspSet, bvh_model
 from scenegen.errors import MeshError, UsageError
 
 __all__ = [
@@ -29,7 +29,6 @@ __all__ = [
     "signed_volume",
     "STABLE_POSE_HULL_FACES",
     "WORK_MESH_FACES",
-    "load_asset",
     "choose_scale",
     "MESH_SUFFIXES",
     "SIZE_RANGE",
@@ -421,86 +420,3 @@ def choose_scale(
             raise UsageError("random size needs a numpy Generator")
         return float(rng.uniform(*SIZE_RANGE)) / extent
     return 1.0
-
-
-def load_asset(
-    path: str | os.PathLike[str],
-    *,
-    mesh_root: str | os.PathLike[str] | None = None,
-    scale: float | None = None,
-    size: float | None = None,
-    random_size: bool = False,
-    rng: np.random.Generator | None = None,
-    repair: bool = False,
-    keep_largest: bool = False,
-    density: float = DEFAULT_DENSITY,
-    friction: float = DEFAULT_FRICTION,
-    name: str | None = None,
-) -> ObjectAsset:
-    """Load an object from a mesh file or an ACRONYM grasp file.
-
-    An ``.h5`` grasp file brings its grasps and its scale; its ``object/file`` is resolved under
-    ``mesh_root`` (default: the folder above the grasp file's folder, the dataset's layout).
-    ``demo:<name>`` loads a built-in demo asset.
-
-    Raises:
-        MeshError, labels.GraspFileError, ValueError: bad files or options, naming the file.
-    """
-    text = str(path)
-    if text.startswith("demo:"):
-        from scenegen.demo import demo_asset
-
-        return demo_asset(text[5:], scale=scale, size=size, random_size=random_size, rng=rng)
-    path = Path(path)
-    grasps = None
-    mesh_file = None
-    file_scale = None
-    if path.suffix.lower() == ".h5":
-        gf = read_grasp_file(path)
-        if gf.object.file.startswith("demo:"):
-            from scenegen.demo import demo_mesh
-
-            mesh = demo_mesh(gf.object.file[5:])
-        else:
-            root = Path(mesh_root) if mesh_root is not None else path.resolve().parent.parent
-            # the options the grasp file's object was made with, so the same object is rebuilt
-            keep_largest, repair = keep_largest or gf.object.keep_largest, repair or gf.object.repair
-            mesh = load_mesh(gf.object.mesh_path(root), keep_largest=keep_largest, repair=repair)
-        grasps = gf.grasps
-        mesh_file = gf.object.file
-        file_scale = gf.object.scale
-        density, friction = gf.object.density, gf.object.friction
-    else:
-        mesh = load_mesh(path, keep_largest=keep_largest, repair=repair)
-    if file_scale is not None and scale is None and size is None and not random_size:
-        factor = file_scale
-    else:
-        factor = choose_scale(mesh, scale=scale, size=size, random_size=random_size, rng=rng, where=str(path))
-        if grasps is not None and file_scale is not None:
-            # grasps were made for the file's scale: keep them only at that scale
-            if not np.isclose(factor, file_scale):
-                log.warning("%s: rescaled away from the grasp file's scale; its grasps are dropped", path)
-                grasps = None
-    if scale is None and size is None and not random_size and file_scale is None:
-        # no scale given: the file's own units are taken as metres; refuse what cannot be a table-top object
-        # or a table in metres (a model in millimetres reads as 1000 times too large)
-        extent = float(np.max(mesh.extents))
-        if not PLAUSIBLE_SIZE[0] <= extent <= PLAUSIBLE_SIZE[1]:
-            raise MeshError(
-                f"{path}: its longest side is {extent:g} in the file's units, outside {PLAUSIBLE_SIZE[0] * 1000:g} mm - "
-                f"{PLAUSIBLE_SIZE[1]:g} m if they were metres (a model in millimetres?); give a size or a scale "
-                "(--object-size METRES or --object-scale F; --support-scale F for a support)"
-            )
-    mesh.apply_scale(factor)
-    return ObjectAsset(
-        name=name or path.stem.split("_")[0],
-        mesh=mesh,
-        source=str(path),
-        scale=float(factor),
-        density=float(density),
-        friction=float(friction),
-        grasps=grasps,
-        mesh_file=mesh_file,
-        keep_largest=bool(keep_largest),
-        repair=bool(repair),
-    )

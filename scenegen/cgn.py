@@ -76,7 +76,7 @@ def export_contact_graspnet(
             grasps were culled for another gripper.
     """
     gripper = gripper or panda()
-    from scenegen.dataset import Dataset
+    from scenegen.dataset_files import Dataset
 
     ds = Dataset(dataset_dir)
     out = Path(out)

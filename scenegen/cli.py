@@ -70,7 +70,7 @@ def _add_object_options(p: argparse.ArgumentParser) -> None:
 
 
 def _object_options(args):
-    from scenegen.pipeline import ObjectOptions
+    from scenegen.sources import ObjectOptions
 
     return ObjectOptions(
         scale=args.object_scale,
@@ -259,27 +259,6 @@ def _make_scene(args) -> int:
     return 0
 
 
-def _sources(items: list[str] | None, default: tuple[str, ...], suffixes: tuple[str, ...]) -> tuple[str, ...]:
-    """Expand folders into their mesh/.h5 files (sorted); keep files and demo: names."""
-    if not items:
-        return default
-    out = []
-    for it in items:
-        p = Path(it)
-        if it.startswith("demo:"):
-            out.append(it)
-        elif p.is_dir():
-            found = sorted(str(f) for f in p.rglob("*") if f.suffix.lower() in suffixes)
-            if not found:
-                raise UsageError(f"{p}: no mesh or .h5 files in this folder")
-            out.extend(found)
-        elif p.is_file():
-            out.append(str(p))
-        else:
-            raise UsageError(f"{p}: no such file or folder")
-    return tuple(out)
-
-
 def _count_range(values) -> tuple[int, int]:
     """``--num-objects N`` or ``--num-objects MIN MAX`` as a (MIN, MAX) range."""
     values = list(values)
@@ -295,12 +274,13 @@ def _make_dataset(args) -> int:
 
     from scenegen.assets import MESH_SUFFIXES
     from scenegen.dataset import DatasetSpec, generate_dataset
+    from scenegen.sources import expand_sources
     from scenegen.executors import make_executor
     from scenegen.pipeline import DEMO_SOURCES
 
     spec = DatasetSpec(
-        objects=_sources(args.objects, DEMO_SOURCES, MESH_SUFFIXES + (".h5",)),
-        supports=_sources(args.support, ("demo:table",), MESH_SUFFIXES),
+        objects=expand_sources(args.objects, DEMO_SOURCES, MESH_SUFFIXES + (".h5",)),
+        supports=expand_sources(args.support, ("demo:table",), MESH_SUFFIXES),
         support_scale=args.support_scale,
         objects_per_scene=_count_range(args.num_objects),
         views=args.views,
@@ -484,10 +464,10 @@ def _label(jobs: list[_LabelJob], *, device: str, workers=None, chunk: int | Non
 
 def _label_grasps(args) -> int:
     from labels import read_grasp_file
-    from scenegen.assets import load_asset
+    from scenegen.sources import expand_sources, load_asset
 
     jobs, failed = [], 0
-    paths = [Path(p) for p in _sources(args.grasp_files, (), (".h5",))]
+    paths = [Path(p) for p in expand_sources(args.grasp_files, (), (".h5",))]
     for path in paths:
         try:
             gf = read_grasp_file(path)

@@ -1,4 +1,7 @@
-"""Datasets of many scenes: generation (resumable, parallel), the manifest, and the consumer API.
+"""Datasets of many scenes: generation (resumable, parallel).
+
+The folder's format, the manifest and the consumer API (:class:`Dataset`) are
+:mod:`scenegen.dataset_files`, whose names are re-exported here.
 
 Layout of a dataset folder ``DIR`` (see ``docs/formats.md``)::
 
@@ -15,20 +18,20 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import hashlib
 import json
 import logging
 import os
 import resource
 import shutil
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from labels import HAND_MODELS, atomic_output, panda
+from labels import HAND_MODELS, panda
+from scenegen.dataset_files import FORMAT_VERSION, MANIFEST, Dataset, DatasetScene, _read_manifest, _sha256, _verified, _write_manifest
 from scenegen.errors import DatasetError, ScenegenError, UsageError
 from scenegen.seeds import scene_streams
 
@@ -36,10 +39,6 @@ __all__ = ["DatasetSpec", "generate_dataset", "Dataset", "DatasetScene", "scene_
 
 log = logging.getLogger(__name__)
 
-MANIFEST = "manifest.json"
-#: 2: the support and the object count of a scene draw from streams of their own (``scenegen.seeds``);
-#: version 1 drew them from the placement stream, so its datasets differ from version 2's for one seed.
-FORMAT_VERSION = 2
 _worker_cache: dict = {}  # per process: sampled grasps by (source, scale, num, seed)
 _asset_cache: dict = {}  # per process: loaded assets (stable poses and BVHs computed once)
 
@@ -106,14 +105,6 @@ def scene_seed(seed: int, k: int) -> int:
     return int(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, int(k)]).generate_state(1, dtype=np.uint32)[0])
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def _object_key(source: str) -> str:
     import zlib
 
@@ -124,7 +115,8 @@ def _object_key(source: str) -> str:
 def _object_task(job: tuple[str, dict, str]) -> dict:
     """Sample (and optionally label) one object's grasps and write them to ``DIR/objects/`` (a worker)."""
     from labels import write_grasp_file
-    from scenegen.pipeline import ObjectOptions, grasp_file_for, object_grasp_seed, sample_object_grasps
+    from scenegen.pipeline import grasp_file_for, object_grasp_seed, sample_object_grasps
+    from scenegen.sources import ObjectOptions
 
     out, spec_json, source = job
     spec = DatasetSpec.from_json(spec_json)
@@ -156,7 +148,8 @@ def _load_object_grasps(out: Path, spec: DatasetSpec, objects: dict) -> None:
 
 def _scene_task(job: tuple[str, dict, int]) -> dict:
     """Build, render and write scene k into the dataset folder (runs in a worker)."""
-    from scenegen.pipeline import ObjectOptions, SceneRequest, build_scene
+    from scenegen.pipeline import SceneRequest, build_scene
+    from scenegen.sources import ObjectOptions
     from scenegen.placement import PlacementOptions
     from scenegen.scene_io import save_scene
 
@@ -206,32 +199,6 @@ def _scene_task(job: tuple[str, dict, int]) -> dict:
         "seconds": round(time.perf_counter() - t0, 3),
         "max_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
     }
-
-
-def _read_manifest(out: Path) -> dict | None:
-    path = out / MANIFEST
-    if not path.exists():
-        return None
-    try:
-        manifest = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise DatasetError(f"{path}: unreadable manifest ({e})") from None
-    if not isinstance(manifest, dict) or not isinstance(manifest.get("done"), dict):
-        raise DatasetError(f"{path}: not a scenegen dataset manifest (no 'done' table)")
-    version = manifest.get("format_version", 0)
-    if not isinstance(version, int) or version > FORMAT_VERSION:
-        raise DatasetError(f"{path}: dataset format version {version} is newer than this reader ({FORMAT_VERSION})")
-    return manifest
-
-
-def _write_manifest(out: Path, manifest: dict) -> None:
-    with atomic_output(out / MANIFEST) as tmp:
-        tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True))
-
-
-def _verified(out: Path, name: str, entry: dict) -> bool:
-    f = out / "scenes" / name / "scene.h5"
-    return f.is_file() and _sha256(f) == entry.get("sha256")
 
 
 def generate_dataset(
@@ -348,81 +315,3 @@ def _generate(out: Path, spec: DatasetSpec, scenes: int, *, executor, progress) 
             progress(count, scenes)
     shutil.rmtree(out / ".tmp", ignore_errors=True)
     return manifest
-
-
-class DatasetScene:
-    """One scene of a dataset, loaded lazily.
-
-    Attributes:
-        path: its folder.
-    """
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self._scene = None
-
-    @property
-    def scene(self):
-        """The :class:`scenegen.Scene` (objects, poses, meshes, per-object world-frame grasps with labels)."""
-        if self._scene is None:
-            from scenegen.scene_io import load_scene
-
-            self._scene = load_scene(self.path / "scene.h5")
-        return self._scene
-
-    @property
-    def view_paths(self) -> list[Path]:
-        return sorted(self.path.glob("view_*.npz"))
-
-    def __len__(self) -> int:
-        """Number of views."""
-        return len(self.view_paths)
-
-    def view(self, i: int) -> dict[str, np.ndarray]:
-        """View i: ``depth (H,W)``, ``mask (H,W)``, ``K (3,3)``, ``T_world_camera (4,4)``,
-        ``points_world (N,3)``, ``point_ids (N,)`` (see docs/formats.md)."""
-        from scenegen.views import read_view
-
-        return read_view(self.view_paths[i])
-
-    def grasps(self) -> dict[str, dict[str, np.ndarray]]:
-        """Per placed object: ``transforms (N,4,4)`` world frame, ``success (N,)``, ``collision_free (N,)``."""
-        out = {}
-        for o in self.scene.placed:
-            if o.grasps is not None:
-                out[o.name] = {"transforms": o.grasps.transforms, "success": o.grasps.success, "collision_free": o.grasps.collision_free}
-        return out
-
-
-class Dataset:
-    """A generated dataset: ``len``, indexing and iteration over its finished scenes (lazy).
-
-    Example::
-
-        ds = scenegen.Dataset("out/dataset")
-        s = ds[0]
-        view = s.view(0)
-        cloud = view["points_world"]                      # (N, 3) float32, world frame
-        ids = scenegen.views.instance_ids(s.scene)
-        for name, g in s.grasps().items():
-            visible = ids[name] in set(view["point_ids"])  # the object is seen in this view
-            good = g["transforms"][g["success"]]           # (K, 4, 4) grasps that hold and are free
-    """
-
-    def __init__(self, path: str | os.PathLike[str]) -> None:
-        self.path = Path(path)
-        manifest = _read_manifest(self.path)
-        if manifest is None:
-            raise DatasetError(f"{self.path}: not a dataset (no {MANIFEST})")
-        self.manifest = manifest
-        self.names = sorted(manifest["done"])
-
-    def __len__(self) -> int:
-        return len(self.names)
-
-    def __getitem__(self, i: int) -> DatasetScene:
-        return DatasetScene(self.path / "scenes" / self.names[i])
-
-    def __iter__(self) -> Iterator[DatasetScene]:
-        for i in range(len(self)):
-            yield self[i]

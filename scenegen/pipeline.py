@@ -15,48 +15,27 @@ from pathlib import Path
 import numpy as np
 
 from labels import GraspFile, GraspSamplingError, GraspSet, Gripper, ObjectInfo, panda, sample_antipodal
-from scenegen.assets import ObjectAsset, load_asset
+from scenegen.assets import ObjectAsset
+from scenegen.sources import ObjectOptions, load_asset
 from scenegen.demo import DEMO_OBJECTS
 from scenegen.errors import UsageError
 from scenegen.seeds import scene_streams
 from scenegen.placement import PlacementOptions
 from scenegen.scene import Scene, add_scene_grasps, make_scene
 
-__all__ = ["ObjectOptions", "SceneRequest", "build_scene", "sample_object_grasps", "grasp_file_for", "DEMO_SOURCES"]
+__all__ = [
+    "ObjectOptions",
+    "SceneRequest",
+    "build_scene",
+    "sample_object_grasps",
+    "grasp_file_for",
+    "grasp_cache_key",
+    "DEMO_SOURCES",
+]
 
 log = logging.getLogger(__name__)
 
 DEMO_SOURCES = tuple(f"demo:{n}" for n in DEMO_OBJECTS)
-
-
-@dataclass(frozen=True)
-class ObjectOptions:
-    """How object meshes are loaded: scale (one of scale / size / random_size), repair, keep the largest
-    body, mesh root. The one record every command (make-scene, make-dataset, sample-grasps) loads with."""
-
-    scale: float | None = None
-    size: float | None = None
-    random_size: bool = False
-    repair: bool = False
-    keep_largest: bool = False
-    mesh_root: str | None = None
-
-    def load(self, source: str | os.PathLike[str], *, rng: np.random.Generator | None = None) -> ObjectAsset:
-        """Load one object source (mesh file, ACRONYM .h5, ``demo:NAME``) with these options.
-
-        Args:
-            rng: the size draw of ``random_size`` (required then).
-        """
-        return load_asset(
-            source,
-            mesh_root=self.mesh_root,
-            scale=self.scale,
-            size=self.size,
-            random_size=self.random_size,
-            rng=rng,
-            repair=self.repair,
-            keep_largest=self.keep_largest,
-        )
 
 
 def grasp_cache_key(source: str, scale: float, num: int, seed: int, hand: str) -> tuple:

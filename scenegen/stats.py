@@ -20,7 +20,7 @@ def dataset_stats(dataset_dir: str | os.PathLike[str]) -> dict:
     Also the dataset's collision-free fraction (free grasps / all scene grasps, pooled) and how many scenes
     each hand collision model culled (``hand_models``, e.g. ``{"panda/mesh": 10}``; ``"unknown"`` for scene
     files from before the attribute)."""
-    from scenegen.dataset import Dataset
+    from scenegen.dataset_files import Dataset
 
     ds = Dataset(dataset_dir)
     masses, sizes, success, per_scene, kept = [], [], [], [], []

@@ -88,7 +88,7 @@ def _from_scene(path: Path) -> ViewContent:
     beside = beside.parent / (beside.name + "_views")  # scenegen make-scene --views
     files = sorted(beside.glob("view_*.npz")) if beside.is_dir() else sorted(path.parent.glob("view_*.npz"))  # datasets
     if files:
-        from scenegen.views import read_view
+        from scenegen.view_files import read_view
 
         for f in files:
             v = read_view(f)
@@ -98,7 +98,7 @@ def _from_scene(path: Path) -> ViewContent:
 
 
 def _from_grasp_file(path: Path, mesh_root: str | os.PathLike[str] | None) -> ViewContent:
-    from scenegen.assets import load_asset
+    from scenegen.sources import load_asset
 
     asset = load_asset(path, mesh_root=mesh_root)
     g = asset.grasps

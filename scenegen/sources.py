@@ -1,0 +1,156 @@
+"""Object sources: the one resolver of ``demo:NAME``, mesh files, ACRONYM ``.h5`` files and folders,
+and the object-options record every command loads with."""
+
+from __future__ import annotations
+
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from labels import read_grasp_file
+from scenegen.assets import DEFAULT_DENSITY, DEFAULT_FRICTION, PLAUSIBLE_SIZE, ObjectAsset, choose_scale, load_mesh
+from scenegen.demo import demo_asset, demo_mesh
+from scenegen.errors import MeshError, UsageError
+
+__all__ = ["ObjectOptions", "load_asset", "expand_sources"]
+
+log = logging.getLogger(__name__)
+
+
+def load_asset(
+    path: str | os.PathLike[str],
+    *,
+    mesh_root: str | os.PathLike[str] | None = None,
+    scale: float | None = None,
+    size: float | None = None,
+    random_size: bool = False,
+    rng: np.random.Generator | None = None,
+    repair: bool = False,
+    keep_largest: bool = False,
+    density: float = DEFAULT_DENSITY,
+    friction: float = DEFAULT_FRICTION,
+    name: str | None = None,
+) -> ObjectAsset:
+    """Load an object from any source: ``demo:NAME``, a mesh file or an ACRONYM grasp file.
+
+    The one resolver of sources (every command and reader loads objects through it). An ``.h5`` grasp file
+    brings its grasps and its scale; its ``object/file`` is resolved under
+    ``mesh_root`` (default: the folder above the grasp file's folder, the dataset's layout).
+    ``demo:<name>`` loads a built-in demo asset.
+
+    Raises:
+        MeshError, labels.GraspFileError, ValueError: bad files or options, naming the file.
+    """
+    text = str(path)
+    if text.startswith("demo:"):
+        return demo_asset(text[5:], scale=scale, size=size, random_size=random_size, rng=rng)
+    path = Path(path)
+    grasps = None
+    mesh_file = None
+    file_scale = None
+    if path.suffix.lower() == ".h5":
+        gf = read_grasp_file(path)
+        if gf.object.file.startswith("demo:"):
+            mesh = demo_mesh(gf.object.file[5:])
+        else:
+            root = Path(mesh_root) if mesh_root is not None else path.resolve().parent.parent
+            # the options the grasp file's object was made with, so the same object is rebuilt
+            keep_largest, repair = keep_largest or gf.object.keep_largest, repair or gf.object.repair
+            mesh = load_mesh(gf.object.mesh_path(root), keep_largest=keep_largest, repair=repair)
+        grasps = gf.grasps
+        mesh_file = gf.object.file
+        file_scale = gf.object.scale
+        density, friction = gf.object.density, gf.object.friction
+    else:
+        mesh = load_mesh(path, keep_largest=keep_largest, repair=repair)
+    if file_scale is not None and scale is None and size is None and not random_size:
+        factor = file_scale
+    else:
+        factor = choose_scale(mesh, scale=scale, size=size, random_size=random_size, rng=rng, where=str(path))
+        if grasps is not None and file_scale is not None:
+            # grasps were made for the file's scale: keep them only at that scale
+            if not np.isclose(factor, file_scale):
+                log.warning("%s: rescaled away from the grasp file's scale; its grasps are dropped", path)
+                grasps = None
+    if scale is None and size is None and not random_size and file_scale is None:
+        # no scale given: the file's own units are taken as metres; refuse what cannot be a table-top object
+        # or a table in metres (a model in millimetres reads as 1000 times too large)
+        extent = float(np.max(mesh.extents))
+        if not PLAUSIBLE_SIZE[0] <= extent <= PLAUSIBLE_SIZE[1]:
+            raise MeshError(
+                f"{path}: its longest side is {extent:g} in the file's units, outside {PLAUSIBLE_SIZE[0] * 1000:g} mm - "
+                f"{PLAUSIBLE_SIZE[1]:g} m if they were metres (a model in millimetres?); give a size or a scale "
+                "(--object-size METRES or --object-scale F; --support-scale F for a support)"
+            )
+    mesh.apply_scale(factor)
+    return ObjectAsset(
+        name=name or path.stem.split("_")[0],
+        mesh=mesh,
+        source=str(path),
+        scale=float(factor),
+        density=float(density),
+        friction=float(friction),
+        grasps=grasps,
+        mesh_file=mesh_file,
+        keep_largest=bool(keep_largest),
+        repair=bool(repair),
+    )
+
+
+@dataclass(frozen=True)
+class ObjectOptions:
+    """How object meshes are loaded: scale (one of scale / size / random_size), repair, keep the largest
+    body, mesh root. The one record every command (make-scene, make-dataset, sample-grasps) loads with."""
+
+    scale: float | None = None
+    size: float | None = None
+    random_size: bool = False
+    repair: bool = False
+    keep_largest: bool = False
+    mesh_root: str | None = None
+
+    def load(self, source: str | os.PathLike[str], *, rng: np.random.Generator | None = None) -> ObjectAsset:
+        """Load one object source (mesh file, ACRONYM .h5, ``demo:NAME``) with these options.
+
+        Args:
+            rng: the size draw of ``random_size`` (required then).
+        """
+        return load_asset(
+            source,
+            mesh_root=self.mesh_root,
+            scale=self.scale,
+            size=self.size,
+            random_size=self.random_size,
+            rng=rng,
+            repair=self.repair,
+            keep_largest=self.keep_largest,
+        )
+
+
+def expand_sources(items: list[str] | None, default: tuple[str, ...], suffixes: tuple[str, ...]) -> tuple[str, ...]:
+    """Object or support sources as the commands take them: folders expanded into their files with these
+    ``suffixes`` (sorted, recursively); files and ``demo:NAME`` kept; nothing given: ``default``.
+
+    Raises:
+        UsageError: a folder without such files, or a path that does not exist.
+    """
+    if not items:
+        return default
+    out = []
+    for it in items:
+        p = Path(it)
+        if it.startswith("demo:"):
+            out.append(it)
+        elif p.is_dir():
+            found = sorted(str(f) for f in p.rglob("*") if f.suffix.lower() in suffixes)
+            if not found:
+                raise UsageError(f"{p}: no mesh or .h5 files in this folder")
+            out.extend(found)
+        elif p.is_file():
+            out.append(str(p))
+        else:
+            raise UsageError(f"{p}: no such file or folder")
+    return tuple(out)

@@ -1,0 +1,109 @@
+"""The view file format: one rendered view's arrays and images, and the instance ids they use.
+
+Instance ids in masks and point clouds: 0 is background; scene object k (in ``Scene.objects`` order,
+support first) has id ``k + 1``, so the support is id 1.
+
+Files per view ``view_NNN`` (see ``docs/formats.md``): ``.npz`` with the arrays, ``_depth.png`` (16-bit
+millimetres) and ``_mask.png`` (ids as colours, for people to look at).
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from labels import atomic_output
+from scenegen.errors import ViewFileError
+from scenegen.scene import Scene
+
+__all__ = ["SUPPORT_ID", "VIEW_FORMAT_VERSION", "instance_ids", "mask_palette", "write_view", "read_view"]
+
+SUPPORT_ID = 1
+VIEW_FORMAT_VERSION = 1
+
+
+def instance_ids(scene: Scene) -> dict[str, int]:
+    """Object name -> instance id (support 1, then the placed objects in order)."""
+    return {o.name: k + 1 for k, o in enumerate(scene.objects)}
+
+
+def mask_palette(n: int) -> np.ndarray:
+    """``(n, 3)`` uint8 distinct colours; entry 0 (background) black."""
+    rng = np.random.default_rng(12345)  # a fixed palette, not a random choice of the pipeline
+    colors = rng.integers(64, 256, size=(max(n, 1), 3)).astype(np.uint8)
+    colors[0] = 0
+    return colors
+
+
+def _npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
+    """An ``.npz`` (as ``np.load`` reads it) with fixed zip timestamps, so equal arrays give equal bytes."""
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as z:
+        for name, arr in arrays.items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            data = io.BytesIO()
+            np.lib.format.write_array(data, np.ascontiguousarray(arr), allow_pickle=False)
+            z.writestr(info, data.getvalue(), compresslevel=1)
+    return buf.getvalue()
+
+
+def _png_bytes(image: np.ndarray) -> bytes:
+    from PIL import Image
+
+    buf = io.BytesIO()
+    if image.dtype == np.uint16:
+        Image.fromarray(image).save(buf, format="PNG")
+    else:
+        Image.fromarray(image.astype(np.uint8)).save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def write_view(out_dir: str | os.PathLike[str], index: int, obs, *, palette: np.ndarray | None = None) -> Path:
+    """Write one view's files atomically; returns the ``.npz`` path."""
+    out = Path(out_dir)
+    stem = f"view_{index:03d}"
+    arrays = {
+        "format_version": np.array(VIEW_FORMAT_VERSION, dtype=np.int32),
+        "depth": obs.depth.astype(np.float32),
+        "mask": obs.mask.astype(np.int32),
+        "K": obs.camera.K,
+        "T_world_camera": obs.camera.T_world_camera,
+        "z_range": np.array([obs.camera.z_near, obs.camera.z_far]),
+        "points_world": obs.points_world.astype(np.float32),
+        "point_ids": obs.point_ids.astype(np.int32),
+    }
+    if obs.rgb is not None:
+        arrays["rgb"] = obs.rgb
+    palette = mask_palette(int(obs.mask.max()) + 1) if palette is None else palette
+    depth_mm = np.clip(np.round(obs.depth * 1000.0), 0, 65535).astype(np.uint16)
+    files = {
+        out / f"{stem}.npz": _npz_bytes(arrays),
+        out / f"{stem}_depth.png": _png_bytes(depth_mm),
+        out / f"{stem}_mask.png": _png_bytes(palette[np.clip(obs.mask, 0, len(palette) - 1)]),
+    }
+    for path, data in files.items():
+        with atomic_output(path) as tmp:
+            tmp.write_bytes(data)
+    return out / f"{stem}.npz"
+
+
+def read_view(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
+    """Read a view ``.npz``: depth, mask, K, T_world_camera, z_range, points_world, point_ids (and rgb)."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except (OSError, ValueError, zipfile.BadZipFile) as e:
+        raise ViewFileError(f"{path}: not a readable view file ({e})") from None
+    missing = {"depth", "mask", "K", "T_world_camera", "points_world", "point_ids"} - set(data)
+    if missing:
+        raise ViewFileError(f"{path}: missing arrays {sorted(missing)}")
+    version = int(np.asarray(data["format_version"]).reshape(-1)[0]) if "format_version" in data else 0
+    if version > VIEW_FORMAT_VERSION:
+        raise ViewFileError(f"{path}: view format version {version} is newer than this reader ({VIEW_FORMAT_VERSION})")
+    return data
