@@ -464,14 +464,14 @@ def _label(jobs: list[_LabelJob], *, device: str, workers=None, chunk: int | Non
 
 def _label_grasps(args) -> int:
     from labels import read_grasp_file
-    from scenegen.sources import expand_sources, load_asset
+    from scenegen.sources import ObjectOptions, expand_sources
 
     jobs, failed = [], 0
     paths = [Path(p) for p in expand_sources(args.grasp_files, (), (".h5",))]
     for path in paths:
         try:
             gf = read_grasp_file(path)
-            asset = load_asset(path, mesh_root=args.mesh_root)
+            asset = ObjectOptions(mesh_root=args.mesh_root).load(path)  # plus the options the file records
         except (ValueError, OSError) as e:  # one bad file is reported; the others are labelled
             if len(paths) == 1:
                 raise
@@ -487,7 +487,8 @@ def _label_grasps(args) -> int:
 
 
 def _sample_grasps(args) -> int:
-    from scenegen.pipeline import grasp_file_for, relative_mesh_file, sample_object_grasps
+    from scenegen.pipeline import grasp_file_for, sample_object_grasps
+    from scenegen.sources import relative_mesh_file
     from labels import panda, write_grasp_file
 
     t0 = time.perf_counter()

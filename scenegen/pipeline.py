@@ -6,11 +6,9 @@ Functions here integrate the libraries (``labels``, ``sim``, ``render``) over sc
 from __future__ import annotations
 
 import logging
-import os
 import zlib
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -182,12 +180,7 @@ def build_scene(
     rng_objects, rng_place = streams["objects"], streams["placement"]
     grasp_seed = request.seed if grasp_seed is None else grasp_seed
     cache = {} if grasp_cache is None else grasp_cache
-    if request.support.startswith("demo:") and request.support_scale is None:
-        from scenegen.demo import demo_asset
-
-        support = demo_asset(request.support[5:])
-    else:
-        support = load_asset(request.support, scale=request.support_scale, repair=request.object_options.repair)
+    support = load_asset(request.support, scale=request.support_scale, repair=request.object_options.repair)
     objects = _load_objects(request, rng_objects, asset_cache)
     if progress:
         progress(f"placing {len(objects)} objects")
@@ -218,14 +211,3 @@ def build_scene(
                     cache[key(a)] = None
         add_scene_grasps(scene, gripper=gripper, grasps_for=lambda a: a.grasps if a.grasps is not None else cache.get(key(a)))
     return scene
-
-
-def relative_mesh_file(mesh: str | os.PathLike[str], root: str | os.PathLike[str]) -> str:
-    """``mesh`` relative to ``root`` (POSIX separators), for ``object/file``; ``demo:`` names pass through."""
-    text = str(mesh)
-    if text.startswith("demo:"):
-        return text
-    m, r = Path(mesh).resolve(), Path(root).resolve()
-    if not m.is_relative_to(r):
-        raise UsageError(f"{mesh}: not under the mesh root {r} (give --mesh-root)")
-    return m.relative_to(r).as_posix()

@@ -15,7 +15,7 @@ from scenegen.assets import DEFAULT_DENSITY, DEFAULT_FRICTION, PLAUSIBLE_SIZE, O
 from scenegen.demo import demo_asset, demo_mesh
 from scenegen.errors import MeshError, UsageError
 
-__all__ = ["ObjectOptions", "load_asset", "expand_sources"]
+__all__ = ["ObjectOptions", "load_asset", "expand_sources", "relative_mesh_file"]
 
 log = logging.getLogger(__name__)
 
@@ -154,3 +154,14 @@ def expand_sources(items: list[str] | None, default: tuple[str, ...], suffixes: 
         else:
             raise UsageError(f"{p}: no such file or folder")
     return tuple(out)
+
+
+def relative_mesh_file(mesh: str | os.PathLike[str], root: str | os.PathLike[str]) -> str:
+    """``mesh`` relative to ``root`` (POSIX separators), for ``object/file``; ``demo:`` names pass through."""
+    text = str(mesh)
+    if text.startswith("demo:"):
+        return text
+    m, r = Path(mesh).resolve(), Path(root).resolve()
+    if not m.is_relative_to(r):
+        raise UsageError(f"{mesh}: not under the mesh root {r} (give --mesh-root)")
+    return m.relative_to(r).as_posix()
