@@ -491,6 +491,31 @@ def piece_vs_mesh(
     return result
 
 
+@wp.func
+def _hand_vs_mesh(
+    hand: HandPieces,
+    scene: Trees,
+    T_mesh_world: wp.array(dtype=wp.mat44d),
+    m: int,
+    Tg: wp.mat44d,
+    min_body_width: wp.float64,
+    eps: wp.float64,
+    stop_at_first: int,
+    n: int,
+    status: wp.array3d(dtype=wp.int8),
+) -> int:
+    """Every piece of the hand at ``Tg`` against mesh ``m``, into ``status[n, :, m]``; OVERLAP if one touches."""
+    T = T_mesh_world[m] * Tg
+    R = wp.mat33d(T[0, 0], T[0, 1], T[0, 2], T[1, 0], T[1, 1], T[1, 2], T[2, 0], T[2, 1], T[2, 2])
+    t = wp.vec3d(T[0, 3], T[1, 3], T[2, 3])
+    for p in range(hand.solid.shape[0]):
+        r = piece_vs_mesh(hand, p, scene, m, R, t, min_body_width, eps)
+        status[n, p, m] = wp.int8(r)
+        if r == OVERLAP:
+            return OVERLAP
+    return SEPARATED
+
+
 @wp.kernel
 def hand_vs_meshes(
     T_world_gripper: wp.array(dtype=wp.mat44d),
@@ -521,23 +546,38 @@ def hand_vs_meshes(
         Tg[2, 0] * sphere[0] + Tg[2, 1] * sphere[1] + Tg[2, 2] * sphere[2] + Tg[2, 3],
     )
     reach = sphere[3] + eps
+    # the meshes the ball around the hand reaches, nearest first (a collision, when there is one, is
+    # usually with the nearest): up to 32 sorted by the distance from the ball's centre to their bounds,
+    # any more after them in index order
+    cand = wp.vector(length=32, dtype=wp.int32)
+    dist = wp.vector(length=32, dtype=wp.float64)
+    nc = int(0)
     for m in range(scene.root.shape[0]):
         if exclude[n] == m or scene.root[m] < 0:
             continue
         lo = world_lo[m]
         hi = world_hi[m]
-        if (
-            centre[0] < lo[0] - reach or centre[1] < lo[1] - reach or centre[2] < lo[2] - reach
-            or centre[0] > hi[0] + reach or centre[1] > hi[1] + reach or centre[2] > hi[2] + reach
-        ):
+        gap = wp.max(lo - centre, centre - hi)
+        gap = wp.max(gap, wp.vec3d(wp.float64(0.0), wp.float64(0.0), wp.float64(0.0)))
+        d = wp.length(gap)
+        if d > reach:
             continue  # the ball around the hand misses the mesh's bounds
-        T = T_mesh_world[m] * Tg
-        R = wp.mat33d(T[0, 0], T[0, 1], T[0, 2], T[1, 0], T[1, 1], T[1, 2], T[2, 0], T[2, 1], T[2, 2])
-        t = wp.vec3d(T[0, 3], T[1, 3], T[2, 3])
-        for p in range(hand.solid.shape[0]):
-            r = piece_vs_mesh(hand, p, scene, m, R, t, body_width[m], eps)
-            status[n, p, m] = wp.int8(r)
-            if r == OVERLAP:
-                if stop_at_first != 0:
-                    return
-                break
+        if nc < 32:
+            # insertion into the sorted candidates
+            k = nc
+            while k > 0 and dist[k - 1] > d:
+                cand[k] = cand[k - 1]
+                dist[k] = dist[k - 1]
+                k -= 1
+            cand[k] = m
+            dist[k] = d
+            nc += 1
+        else:
+            r = _hand_vs_mesh(hand, scene, T_mesh_world, m, Tg, body_width[m], eps, stop_at_first, n, status)
+            if r == OVERLAP and stop_at_first != 0:
+                return
+    for i in range(nc):
+        m = cand[i]
+        r = _hand_vs_mesh(hand, scene, T_mesh_world, m, Tg, body_width[m], eps, stop_at_first, n, status)
+        if r == OVERLAP and stop_at_first != 0:
+            return
