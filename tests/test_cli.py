@@ -293,3 +293,14 @@ def test_view_refuses_a_taken_port_and_export_prints_no_banner(tmp_path):
         assert r.returncode == 2 and f"cannot serve on 127.0.0.1:{port}" in r.stderr and "--port" in r.stderr
     r = run("view", str(scene), "--export", str(tmp_path / "v.html"))
     assert r.returncode == 0 and r.stdout.strip() == f"wrote {tmp_path / 'v.html'}" and "viser" not in r.stdout + r.stderr
+
+
+def test_export_says_when_nothing_is_labelled(tmp_path):
+    ds = tmp_path / "ds"
+    r = run("make-dataset", "--out", str(ds), "--scenes", "1", "--views", "0", "--workers", "1", "--grasps", "20",
+            "--objects", "demo:box", "--support", "demo:cgn_table", "--num-objects", "1")
+    assert r.returncode == 0, r.stderr
+    r = run("export", str(ds), "--format", "contact-graspnet", "--out", str(tmp_path / "cgn"))
+    assert r.returncode == 0, r.stderr
+    assert "wrote 1 scenes with 0 successful collision-free grasps" in r.stdout
+    assert "no grasp of" in r.stderr and "is a labelled success" in r.stderr and "--label" in r.stderr
