@@ -289,6 +289,13 @@ class _Hand:
         return fcl.CollisionObject(self._fcl[k], fcl.Transform(R, t))
 
 
+def _default_threads() -> int:
+    """Threads for CPU launches: ``OMP_NUM_THREADS`` where set (worker processes set it to 1), else the CPU count."""
+    env = os.environ.get("OMP_NUM_THREADS", "")
+    n = int(env) if env.isdigit() and int(env) > 0 else (os.cpu_count() or 1)
+    return max(1, min(8, n))
+
+
 class MeshCollider:
     """Collision geometry of M posed meshes, for many gripper queries.
 
@@ -298,7 +305,8 @@ class MeshCollider:
         bvhs: optional prebuilt FCL BVHs (one per mesh, e.g. cached per asset), so that nothing is rebuilt.
         device: the Warp device of the batched test (``"cpu"``, ``"cuda"``, ``"cuda:0"``); the answers
             are the same on every device.
-        threads: CPU launches split the grasps over this many threads (default: the CPU count, at most 8).
+        threads: CPU launches split the grasps over this many threads (default: ``OMP_NUM_THREADS`` where
+            set, as in scenegen's worker processes, else the CPU count; at most 8).
     """
 
     def __init__(
@@ -317,7 +325,7 @@ class MeshCollider:
             raise ValueError(f"mesh poses {np.flatnonzero(~np.isfinite(poses).all(axis=(1, 2))).tolist()} are not finite")
         self.poses = poses
         self.device = device
-        self.threads = max(1, min(8, os.cpu_count() or 1)) if threads is None else max(1, int(threads))
+        self.threads = _default_threads() if threads is None else max(1, int(threads))
         self._meshes = list(meshes)
         self._bvhs = None if bvhs is None else list(bvhs)
         self._objects: list[fcl.CollisionObject] | None = None
