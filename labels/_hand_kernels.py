@@ -1,15 +1,19 @@
 """Warp kernels of the batched hand-vs-mesh collision test (:class:`labels.MeshCollider`).
 
-One thread per grasp tests each piece of the hand against each scene mesh:
+One thread per grasp tests each piece of the hand against each scene mesh, the meshes that a ball around
+the hand reaches, nearest first (a colliding grasp usually stops at its first):
 
 1. broad phase: a bounding-volume tree of the scene mesh's triangles (float64 axis-aligned node boxes in
    the mesh frame, :func:`labels.collide.triangle_tree`), each node tested against the piece's bounding
-   box (an oriented box in the gripper frame) on the 6 face axes of both;
-2. the oriented box against each triangle of the leaves reached (separating axes, float64);
-3. for a surface piece (a closed mesh, FCL's mesh-vs-mesh semantics: two meshes collide when two of
-   their triangles intersect), the piece's own tree with the triangle's bounds, then an exact
-   triangle-triangle separating-axis test (float64) with the piece's triangles found. A solid piece (a
-   box, FCL's box-vs-mesh semantics) stops at step 2.
+   box (an oriented box in the gripper frame) on the 6 face axes of both; for a convex piece, a node
+   wholly inside or outside it by its distance grid is pruned too;
+2. a solid piece (a box, FCL's box-vs-mesh semantics): the box against each triangle of the leaves
+   reached (separating axes, float64);
+3. a surface piece (a closed mesh, FCL's mesh-vs-mesh semantics: two meshes collide when two of their
+   triangles intersect): for a convex piece, the triangle's vertices by the piece's inside/outside grid
+   and face planes first (apart, crossing, or undecided); then the piece's own tree with the triangle's
+   bounds and an exact triangle-triangle separating-axis test (float64) with the piece's triangles found.
+   A mesh too thick to fit inside the piece crosses its surface once one of its points is deep inside.
 
 Warp's ``wp.Mesh`` BVH (``wp.mesh_query_aabb``) was the first broad phase: it gave 112,000 grasps/s on
 the box model and 56,000 on the mesh model (``bench_cull.py``'s scene, 2 CPU cores) against 500,000 for
