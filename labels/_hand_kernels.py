@@ -347,11 +347,6 @@ def _beyond(q: wp.vec4d, v: wp.vec3d, eps: wp.float64) -> bool:
 
 
 @wp.func
-def _in_box(v: wp.vec3d, h: wp.vec3d) -> bool:
-    return wp.abs(v[0]) < h[0] and wp.abs(v[1]) < h[1] and wp.abs(v[2]) < h[2]
-
-
-@wp.func
 def triangle_vs_piece(
     hand: HandPieces, p: int, a: wp.vec3d, b: wp.vec3d, c: wp.vec3d, certain: bool, eps: wp.float64
 ) -> int:
@@ -437,10 +432,11 @@ def piece_vs_mesh(
     solid = hand.solid[p] != 0
     ic = hand.inner_centre[p]
     ih = hand.inner_half[p] - wp.vec3d(eps, eps, eps)
-    inner = (not solid) and hand.plane_count[p] > 0 and ih[0] > wp.float64(0.0) and ih[1] > wp.float64(0.0) and ih[2] > wp.float64(0.0)
+    convex = (not solid) and hand.plane_count[p] > 0
+    inner = convex and ih[0] > wp.float64(0.0) and ih[1] > wp.float64(0.0) and ih[2] > wp.float64(0.0)
     # a mesh whose every body is too thick to fit inside the piece, once it has a point deep inside the
     # piece, must cross its surface (each body is connected): then inside means OVERLAP, not apart
-    certain = (not solid) and hand.plane_count[p] > 0 and min_body_width > hand.max_fit_width[p] + eps
+    certain = convex and min_body_width > hand.max_fit_width[p] + eps
     result = int(SEPARATED)
     stack = wp.vector(length=48, dtype=wp.int32)
     stack[0] = scene.root[m]
@@ -452,21 +448,23 @@ def piece_vs_mesh(
         nhi = scene.hi[node]
         if box_node_apart(c, R, h, ext, nlo, nhi, eps):
             continue
-        if inner:
-            # a node wholly inside the piece's inner box holds no triangle that meets its surface
+        if convex:
             el = (nhi - nlo) * wp.float64(0.5)
-            cg = Rt * ((nlo + nhi) * wp.float64(0.5) - t) - ic
-            eg = wp.vec3d(
-                el[0] * wp.abs(Rt[0, 0]) + el[1] * wp.abs(Rt[0, 1]) + el[2] * wp.abs(Rt[0, 2]),
-                el[0] * wp.abs(Rt[1, 0]) + el[1] * wp.abs(Rt[1, 1]) + el[2] * wp.abs(Rt[1, 2]),
-                el[0] * wp.abs(Rt[2, 0]) + el[1] * wp.abs(Rt[2, 1]) + el[2] * wp.abs(Rt[2, 2]),
-            )
-            if wp.abs(cg[0]) + eg[0] < ih[0] and wp.abs(cg[1]) + eg[1] < ih[1] and wp.abs(cg[2]) + eg[2] < ih[2]:
-                if certain:
-                    return OVERLAP  # a node holds at least one triangle
-                continue
+            cg = Rt * ((nlo + nhi) * wp.float64(0.5) - t)  # the node's centre, gripper frame
+            if inner:
+                # a node wholly inside the piece's inner box holds no triangle that meets its surface
+                eg = wp.vec3d(
+                    el[0] * wp.abs(Rt[0, 0]) + el[1] * wp.abs(Rt[0, 1]) + el[2] * wp.abs(Rt[0, 2]),
+                    el[0] * wp.abs(Rt[1, 0]) + el[1] * wp.abs(Rt[1, 1]) + el[2] * wp.abs(Rt[1, 2]),
+                    el[0] * wp.abs(Rt[2, 0]) + el[1] * wp.abs(Rt[2, 1]) + el[2] * wp.abs(Rt[2, 2]),
+                )
+                ci = cg - ic
+                if wp.abs(ci[0]) + eg[0] < ih[0] and wp.abs(ci[1]) + eg[1] < ih[1] and wp.abs(ci[2]) + eg[2] < ih[2]:
+                    if certain:
+                        return OVERLAP  # a node holds at least one triangle
+                    continue
             # the node's ball against the piece's distance grid: wholly inside or wholly outside
-            side = _ball_side(hand, p, cg + ic, wp.length(el), eps)
+            side = _ball_side(hand, p, cg, wp.length(el), eps)
             if side == -1 and certain:
                 return OVERLAP
             if side != 0:

@@ -22,7 +22,7 @@ import fcl
 import numpy as np
 import trimesh
 
-from labels.gripper import Gripper
+from labels.gripper import Gripper, box_meshes
 
 __all__ = ["MeshCollider", "bvh_model", "triangle_tree"]
 
@@ -391,12 +391,7 @@ class MeshCollider:
         boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 2, 3)
         key = ("boxes", boxes.tobytes())
         if key not in self._hands:
-            pieces = []
-            for lo, hi in boxes:
-                box = trimesh.creation.box(extents=hi - lo)
-                box.apply_translation((lo + hi) / 2)
-                pieces.append(box)
-            self._hands[key] = _Hand(pieces, True, self.device)
+            self._hands[key] = _Hand(box_meshes(boxes), True, self.device)
         return self._hands[key]
 
     def _hand_of(self, gripper: Gripper, opening: float | None) -> _Hand:

@@ -21,6 +21,16 @@ __all__ = ["Gripper", "HAND_MODELS", "panda"]
 HAND_MODELS = ("mesh", "boxes")
 
 
+def box_meshes(boxes: np.ndarray) -> list[trimesh.Trimesh]:
+    """``(B, 2, 3)`` min/max corners as B closed box meshes (same frame)."""
+    meshes = []
+    for lo, hi in np.asarray(boxes, dtype=np.float64).reshape(-1, 2, 3):
+        box = trimesh.creation.box(extents=hi - lo)
+        box.apply_translation((lo + hi) / 2)
+        meshes.append(box)
+    return meshes
+
+
 @dataclass(frozen=True)
 class Gripper:
     """A parallel-jaw gripper: its collision geometry as convex pieces, and enclosing boxes.
@@ -105,12 +115,10 @@ class Gripper:
         """
         boxes = np.concatenate([self.palm_boxes, self.finger_boxes(opening)], axis=0)
         if self.palm_points is not None and self.finger_points is not None:
-            w = self.max_aperture if opening is None else float(opening)
-            right = self.finger_points + [w / 2, 0.0, 0.0]
-            left = right * [-1.0, 1.0, 1.0]
-            for k, pts in [(len(self.palm_boxes) - 1, self.palm_points), (-2, right), (-1, left)]:
-                if k == len(self.palm_boxes) - 1 and len(self.palm_boxes) > 1:
-                    continue  # several palm boxes: the record's own boxes must already enclose the body
+            right, left = self._finger_points_at(opening)
+            # several palm boxes: the record's own boxes must already enclose the body
+            grow = [(-2, right), (-1, left)] + ([(0, self.palm_points)] if len(self.palm_boxes) == 1 else [])
+            for k, pts in grow:
                 boxes[k, 0] = np.minimum(boxes[k, 0], pts.min(axis=0))
                 boxes[k, 1] = np.maximum(boxes[k, 1], pts.max(axis=0))
         return boxes
@@ -121,6 +129,12 @@ class Gripper:
         return np.array(
             [[-self.max_aperture / 2, -d / 2, self.finger_z[0]], [self.max_aperture / 2, d / 2, self.finger_z[1]]]
         )
+
+    def _finger_points_at(self, opening: float | None) -> tuple[np.ndarray, np.ndarray]:
+        """``finger_points`` placed for ``opening`` (default fully open): the +x and the -x finger's."""
+        w = self.max_aperture if opening is None else float(opening)
+        right = self.finger_points + [w / 2, 0.0, 0.0]
+        return right, right * [-1.0, 1.0, 1.0]
 
     def collision_pieces(self, opening: float | None = None) -> list[trimesh.Trimesh]:
         """The hand's collision geometry for the model in use, as closed convex pieces.
@@ -137,14 +151,9 @@ class Gripper:
         key = ("pieces", self.collision, w)
         if key not in self._cache:
             if self.collision == "boxes":
-                pieces = []
-                for lo, hi in self.collision_boxes(w):
-                    box = trimesh.creation.box(extents=hi - lo)
-                    box.apply_translation((lo + hi) / 2)
-                    pieces.append(box)
+                pieces = box_meshes(self.collision_boxes(w))
             else:
-                right = self.finger_points + [w / 2, 0.0, 0.0]
-                left = right * [-1.0, 1.0, 1.0]
+                right, left = self._finger_points_at(w)
                 pieces = [trimesh.convex.convex_hull(np.asarray(p, dtype=np.float64)) for p in (self.palm_points, right, left)]
             self._cache[key] = pieces
         return [p.copy() for p in self._cache[key]]
