@@ -179,6 +179,22 @@ def _min_width(vertices: np.ndarray, planes: np.ndarray) -> float:
     return float((proj.max(axis=0) - proj.min(axis=0)).min())
 
 
+#: :func:`_body_width` by (id, data hash) of the mesh: scenes reuse their assets' meshes, so each is
+#: measured once per process (at most this many kept)
+_BODY_WIDTHS: dict[tuple[int, int], float] = {}
+_BODY_WIDTHS_MAX = 1024
+
+
+def _cached_body_width(mesh: trimesh.Trimesh) -> float:
+    """:func:`_body_width`, once per mesh and content (trimesh's hash changes when the data does)."""
+    key = (id(mesh), hash(mesh))
+    if key not in _BODY_WIDTHS:
+        if len(_BODY_WIDTHS) >= _BODY_WIDTHS_MAX:
+            _BODY_WIDTHS.clear()
+        _BODY_WIDTHS[key] = _body_width(mesh)
+    return _BODY_WIDTHS[key]
+
+
 def _body_width(mesh: trimesh.Trimesh) -> float:
     """A width (m) below which none of the mesh's bodies fits: twice the radius of the largest ball inside
     the convex hull of its thinnest closed body, scaled down by 0.1 %; 0 if a body is not closed.
@@ -424,9 +440,7 @@ class MeshCollider:
                 if len(mesh.faces):
                     v = np.asarray(mesh.vertices, dtype=np.float64) @ pose[:3, :3].T + pose[:3, 3]
                     lo[k], hi[k] = v.min(axis=0), v.max(axis=0)
-            widths = {}
-            for mesh in distinct:
-                widths[id(mesh)] = _body_width(mesh)
+            widths = {id(mesh): _cached_body_width(mesh) for mesh in distinct}
             self._scene = (
                 trees,
                 wp.array(np.linalg.inv(self.poses), dtype=wp.mat44d, device=self.device),
