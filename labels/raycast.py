@@ -45,6 +45,16 @@ class RayCaster:
         t_hit, ids = out["t_hit"], out["geometry_ids"]
         return t_hit.numpy().astype(np.float64), ids.numpy().astype(np.int64)
 
+    def cast_normals(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """First hits of rays ``(N, 3)``: ``(N,)`` distance (inf for none) and ``(N, 3)`` unit normal of the
+        triangle hit (its winding's outward side; zeros where there is no hit)."""
+        rays = np.concatenate([np.asarray(origins).reshape(-1, 3), np.asarray(directions).reshape(-1, 3)], axis=1)
+        out = self.scene.cast_rays(self._o3d.core.Tensor(rays.astype(np.float32)))
+        t = out["t_hit"].numpy().astype(np.float64)
+        normals = out["primitive_normals"].numpy().astype(np.float64)
+        normals[~np.isfinite(t)] = 0.0
+        return t, normals
+
     def inside(self, points: np.ndarray) -> np.ndarray:
         """``(N,)`` bool: the points lie inside the (watertight) meshes."""
         occupancy = self.scene.compute_occupancy(self._points(points))

@@ -175,6 +175,7 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("--objects-per-scene", dest="num_objects", type=_int_in(0, MAX_OBJECTS), nargs=2, default=argparse.SUPPRESS, help=argparse.SUPPRESS)  # old name
     d.add_argument("--grasps", type=_int_in(1, MAX_GRASPS), default=2000, metavar="N", help=f"grasps sampled per object without grasps (1 to {MAX_GRASPS})")
     d.add_argument("--label", action="store_true", help="label sampled grasps with the Warp shake simulator")
+    d.add_argument("--calibration", metavar="MODEL.json", help="also write calibrated labels of sampled grasps with this model from `scenegen calibrate`")
     _add_hand_option(d)
     _add_object_options(d)
     _add_placement_options(d)
@@ -212,6 +213,18 @@ def _parser() -> argparse.ArgumentParser:
                     help="runs per grasp: the grasp and slightly perturbed copies (default 5); success_fraction = "
                     "fraction held, object_in_gripper = held in at least 80%% of them (1: a single run)")
     lg.add_argument("--mesh-root", metavar="DIR", help="root that object/file is relative to")
+    lg.add_argument("--calibration", metavar="MODEL.json", help="also write calibrated labels (source 'calibrated') with this model from `scenegen calibrate`")
+
+    ca = sub.add_parser("calibrate", parents=[verbose], help="fit a model from grasp geometry (and simulation) to reference labels such as FleX's")
+    ca.add_argument("references", nargs="+", metavar="OBJECT.h5|DIR", help="ACRONYM grasp files with reference labels, or folders of them")
+    ca.add_argument("--mesh-root", metavar="DIR", help="root that their object/file is relative to (default: the folder above each file's folder)")
+    ca.add_argument("--out", required=True, metavar="MODEL.json", help="the model file (JSON; loading it runs no code)")
+    ca.add_argument("--source", default="flex", help="the reference labels' source under grasps/qualities/ (default flex)")
+    ca.add_argument("--num", type=_int_in(1, MAX_GRASPS), metavar="N", help="grasps per file (a fixed subsample; default all)")
+    ca.add_argument("--sim", action="store_true", help="also take the shake simulator's outcomes as inputs (slower to fit and to apply)")
+    ca.add_argument("--trials", type=_positive(int), help="simulator runs per grasp with --sim (default 5)")
+    ca.add_argument("--device", default="cpu", help="simulator device with --sim: cpu or cuda[:N]")
+    ca.add_argument("--seed", type=_int_in(0, MAX_SEED), default=0, help="random seed of the subsample and the fit")
     return p
 
 
@@ -286,6 +299,7 @@ def _make_dataset(args) -> int:
         views=args.views,
         grasps_per_object=args.grasps,
         label=args.label,
+        calibration=_calibration_path(args.calibration, label=args.label),
         seed=args.seed,
         hand=args.hand,
         placement=dataclasses.asdict(_placement_options(args)),
@@ -415,7 +429,36 @@ def _label_job(asset, grasp_file, path: Path, *, relabel: bool) -> _LabelJob:
     return _LabelJob(path, grasp_file, asset, np.flatnonzero(np.asarray(q["object_in_gripper"]) < 0))
 
 
-def _label(jobs: list[_LabelJob], *, device: str, workers=None, chunk: int | None = None, trials: int | None = None) -> int:
+def _calibration_path(path: str | None, *, label: bool) -> str | None:
+    """The absolute path of a calibration model, checked up front (format, and that its simulator inputs
+    will be there)."""
+    if path is None:
+        return None
+    from sim.calibration import CalibrationModel
+
+    model = CalibrationModel.load(path)
+    if model.sim_inputs and not label:
+        raise UsageError(f"--calibration {path}: the model takes the simulator's outcomes; add --label")
+    return str(Path(path).resolve())
+
+
+def _calibrate(args) -> int:
+    from scenegen.calibrate import calibrate
+
+    t0 = time.perf_counter()
+    model, ref = calibrate(args.references, out=args.out, mesh_root=args.mesh_root, source=args.source, num=args.num,
+                           seed=args.seed, with_sim=args.sim, trials=args.trials, device=args.device)
+    for path, reason in ref.skipped:
+        print(f"scenegen: skipped {reason}", file=sys.stderr)
+    n = len(ref.labels)
+    print(f"fitted {args.out} on {n} grasps of {len(ref.files)} files (reference {args.source!r}, {ref.labels.mean():.3f} succeed; "
+          f"inputs: {len(model.features)} geometric features" + (f" + {len(model.sim_inputs)} simulator outcomes" if model.sim_inputs else "")
+          + f") in {time.perf_counter() - t0:.1f} s; features {n / max(ref.feature_seconds, 1e-9):.0f} grasps/s")
+    return 2 if ref.skipped else 0
+
+
+def _label(jobs: list[_LabelJob], *, device: str, workers=None, chunk: int | None = None, trials: int | None = None,
+           calibration=None) -> int:
     """Fill the simulator's qualities of every job's file chunk by chunk, saving atomically after each chunk
     (only the simulator's own group is rewritten; the file's other datasets stay as they are), under one
     progress bar; one line per file. A file that fails is reported and the others go on. Returns the exit code."""
@@ -448,6 +491,13 @@ def _label(jobs: list[_LabelJob], *, device: str, workers=None, chunk: int | Non
                 msg = str(e) if str(j.path) in str(e) else f"{j.path}: {e}"
                 bar.write(f"scenegen: error: {msg}", file=sys.stderr)
                 continue
+            if calibration is not None:
+                from scenegen.calibrate import apply_calibration
+                from sim.calibration import SOURCE as CALIBRATED
+
+                cq = apply_calibration(calibration, j.asset, g.transforms, sim_qualities=q)
+                g.qualities[CALIBRATED] = cq
+                update_qualities(j.path, CALIBRATED, cq)
             ok = np.asarray(q["object_in_gripper"]) > 0
             runs = f"; mean success_fraction over {config.trials} runs {np.nanmean(q['success_fraction']):.3f}" if config.trials > 1 else ""
             text = f"labelled {len(j.todo)} grasps of {j.path} in {time.perf_counter() - t0:.1f} s: {ok.mean():.3f} succeed (source {SOURCE!r}){runs}"
@@ -455,6 +505,12 @@ def _label(jobs: list[_LabelJob], *, device: str, workers=None, chunk: int | Non
                 if other != SOURCE and "object_in_gripper" in metrics:
                     a = agreement(q["object_in_gripper"], metrics["object_in_gripper"])
                     text += f"; against {other!r} (success = positive) on {a.summary()}"
+            if calibration is not None:
+                cal = g.qualities["calibrated"]["object_in_gripper"]
+                text += f"; calibrated: {np.mean(cal):.3f} succeed"
+                for other, metrics in g.qualities.items():
+                    if other not in (SOURCE, "calibrated") and "object_in_gripper" in metrics:
+                        text += f", against {other!r} on {agreement(cal, metrics['object_in_gripper']).summary()}"
             bar.write(text)
     if failed:
         print(f"scenegen: {failed} of {len(jobs)} grasp files failed (reported above); the others are labelled", file=sys.stderr)
@@ -466,6 +522,11 @@ def _label_grasps(args) -> int:
     from labels import read_grasp_file
     from scenegen.sources import ObjectOptions, expand_sources
 
+    calibration = None
+    if args.calibration:
+        from sim.calibration import CalibrationModel
+
+        calibration = CalibrationModel.load(args.calibration)
     jobs, failed = [], 0
     paths = [Path(p) for p in expand_sources(args.grasp_files, (), (".h5",))]
     for path in paths:
@@ -479,7 +540,7 @@ def _label_grasps(args) -> int:
             failed += 1
             continue
         jobs.append(_label_job(asset, gf, path, relabel=args.relabel))
-    code = _label(jobs, device=args.device, workers=args.workers, chunk=args.chunk, trials=args.trials)
+    code = _label(jobs, device=args.device, workers=args.workers, chunk=args.chunk, trials=args.trials, calibration=calibration)
     if failed:
         print(f"scenegen: {failed} of {len(paths)} grasp files could not be read (reported above)", file=sys.stderr)
         return 2
@@ -515,7 +576,9 @@ def _expected_errors() -> tuple[type[BaseException], ...]:
     from scenegen.errors import ScenegenError
     from viewer.content import ViewerError
 
-    errors: list[type[BaseException]] = [ScenegenError, GraspFileError, GraspSamplingError, ViewerError, OSError]
+    from sim.calibration import CalibrationError
+
+    errors: list[type[BaseException]] = [ScenegenError, GraspFileError, GraspSamplingError, ViewerError, CalibrationError, OSError]
     try:
         from render.renderer import RenderError
     except ImportError:  # pragma: no cover - render's own imports are light
@@ -538,6 +601,7 @@ def main(argv: list[str] | None = None) -> int:
         "make-dataset": _make_dataset,
         "export": _export,
         "stats": _stats,
+        "calibrate": _calibrate,
     }
     try:
         return handlers[args.command](args)

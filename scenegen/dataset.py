@@ -55,6 +55,8 @@ class DatasetSpec:
         views: rendered views per scene.
         grasps_per_object: sampled grasps for objects without grasps.
         label: label sampled grasps with the Warp shake simulator (objects from ACRONYM files keep theirs).
+        calibration: absolute path of a calibration model (``scenegen calibrate``): sampled grasps also get
+            calibrated labels (source ``calibrated``); None: none.
         seed: the run seed.
         placement: placement options as a dict (``PlacementOptions`` fields).
         object_options: object loading options as a dict (``ObjectOptions`` fields).
@@ -68,6 +70,7 @@ class DatasetSpec:
     views: int = 2
     grasps_per_object: int = 2000
     label: bool = False
+    calibration: str | None = None
     seed: int = 0
     placement: dict = field(default_factory=dict)
     hand: str = "mesh"
@@ -129,6 +132,13 @@ def _object_task(job: tuple[str, dict, str]) -> dict:
         from sim import SOURCE, shake
 
         grasps.qualities[SOURCE] = shake(asset, grasps, workers=1)
+    if spec.calibration:
+        from scenegen.calibrate import apply_calibration
+        from sim.calibration import SOURCE as CALIBRATED, CalibrationModel
+
+        model = _worker_cache.get(("calibration", spec.calibration)) or CalibrationModel.load(spec.calibration)
+        _worker_cache[("calibration", spec.calibration)] = model
+        grasps.qualities[CALIBRATED] = apply_calibration(model, asset, grasps.transforms, sim_qualities=grasps.qualities.get("warp"))
     write_grasp_file(path, grasp_file_for(asset, grasps, mesh_file=source))
     return {"source": source, "file": path.relative_to(out).as_posix(), "scale": asset.scale, "sha256": _sha256(path)}
 
