@@ -1,19 +1,24 @@
-"""Calibration of the shake simulator against FleX over many objects, with a fit half and a check half.
+"""Labels against FleX on objects never fitted on: the shake simulator alone, a geometry-only model and the
+calibrated labels (geometry + simulator), beside the majority baseline, with grasps/s of each.
 
-Labels a subsample of the grasps of every ACRONYM grasp file given (files or folders; default: the FleX
-calibration set in ../shared/flex and the ACRONYM sample's Mug in ../shared/acronym) with our Warp simulator
-and prints, per file, per category and pooled, for the fit half and the check half separately: precision,
-recall, F1 and accuracy against FleX's ``object_in_gripper``, the majority-label baseline's accuracy beside
-them, FleX's and our success rate, and grasps/s. The figures to quote are the check half's.
+Every grasp file given (files or folders; default: the FleX calibration set in ../shared/flex and the ACRONYM
+sample's Mug in ../shared/acronym) gets a fixed subsample of ``--num`` grasps labelled by our Warp simulator,
+and their geometric features computed (:mod:`labels.features`). The files are split in two halves by a fixed
+rule on the object id (:func:`scenegen.calibrate.split_half`). Printed, per category and pooled, for the judged
+half (``--half``, default ``check``): precision, recall, accuracy against FleX's ``object_in_gripper`` and the
+majority-label baseline, for
+- ``sim``: the simulator's own label (``--trials`` runs, the vote);
+- ``geometry``: a calibration model on the geometric features alone, fitted on the other half;
+- ``calibrated``: a calibration model on the features and the simulator's outcomes, fitted on the other half
+  (what ``scenegen calibrate --sim`` makes).
+Speeds: the simulator's grasps/s (2 processes), and the calibration's (features + model) grasps/s.
 
-The split is a fixed rule on the object id (the hex id in ``<Category>_<id>_<scale>.h5``, the ACRONYM naming):
-an object is in the fit half when the first byte of the MD5 digest of its id is even (:func:`half_of`). The
-same object at two scales is in one half. Grasps are subsampled per file by a fixed permutation (``--num``).
+    python benchmarks/bench_calibrate.py [FILES or FOLDERS ...] [--num 200] [--half check|fit|all]
+        [--trials K] [--set FIELD=VALUE ...] [--jobs 2] [--json OUT.json] [--cache DIR]
 
-    python benchmarks/bench_calibrate.py [FILES or FOLDERS ...] [--num 200] [--half fit|check|all]
-        [--trials K] [--set FIELD=VALUE ...] [--jobs 2] [--json OUT.json]
-
-``--set`` overrides ``ShakeConfig`` fields (e.g. ``--set grip_force=5``), so a search can drive it.
+``--set`` overrides ``ShakeConfig`` fields (e.g. ``--set grip_force=5``), so a search can drive it
+(``calibrate_search.py``). ``--half all`` prints the simulator alone on both halves (no models). ``--cache``
+keeps each file's simulator outcomes per configuration, so a rerun with other model settings is quick.
 """
 
 from __future__ import annotations
@@ -31,25 +36,15 @@ from pathlib import Path
 import numpy as np
 
 from _common import ROOT
-from labels import GraspFileError, load_grasps
+from labels import GraspFileError, load_grasps, panda
+from labels.features import grasp_features
 from scenegen import load_asset
+from scenegen.calibrate import category_of, split_half
 from scenegen.errors import MeshError
 from sim import ShakeConfig, agreement, shake
+from sim.calibration import SIM_INPUTS, fit_calibration, model_inputs
 
 DEFAULT_SOURCES = [ROOT.parent / "shared" / "flex" / "grasps", ROOT.parent / "shared" / "acronym" / "grasps"]
-
-
-def half_of(object_id: str) -> str:
-    """``"fit"`` or ``"check"``: the fixed split rule (first byte of MD5(id) even -> fit)."""
-    return "fit" if hashlib.md5(object_id.encode()).digest()[0] % 2 == 0 else "check"
-
-
-def parse_name(path: Path) -> tuple[str, str]:
-    """(category, object id) from an ACRONYM grasp file name ``<Category>_<id>_<scale>.h5``."""
-    parts = path.stem.split("_")
-    if len(parts) < 3:
-        raise GraspFileError(f"{path}: not named <Category>_<id>_<scale>.h5, so it has no object id to split on")
-    return parts[0], parts[1]
 
 
 def grasp_files(sources: list[str | Path]) -> list[Path]:
@@ -65,8 +60,9 @@ def grasp_files(sources: list[str | Path]) -> list[Path]:
     return out
 
 
-def label_file(path: Path, mesh_root: str | None, num: int, config: ShakeConfig, device: str = "cpu") -> dict:
-    """Label ``num`` grasps of one file (a fixed permutation of its grasps); ours and FleX's labels, time."""
+def label_file(path: Path, mesh_root: str | None, num: int, config: ShakeConfig, device: str = "cpu", cache: str | None = None) -> dict:
+    """``num`` grasps of one file (a fixed permutation of its grasps): FleX's labels, the simulator's qualities
+    and the geometric features, with the time each took."""
     gf = load_grasps(path)
     flex = gf.grasps.qualities.get("flex", {})
     if "object_in_gripper" not in flex:
@@ -74,14 +70,31 @@ def label_file(path: Path, mesh_root: str | None, num: int, config: ShakeConfig,
     asset = load_asset(path, mesh_root=mesh_root)
     n = len(gf.grasps)
     idx = np.sort(np.random.default_rng(0).permutation(n)[: min(num, n)])
+    T = gf.grasps.transforms[idx]
     t0 = time.perf_counter()
-    q = shake(asset, gf.grasps.transforms[idx], config=config, device=device, workers=1)
+    feats = grasp_features(asset.work_mesh, T, panda(), mass=asset.mass, com=asset.com, inertia=asset.inertia)
+    t_feat = time.perf_counter() - t0
+    key = hashlib.sha256(json.dumps([path.name, num, device, dataclasses.asdict(config)], sort_keys=True).encode()).hexdigest()[:16]
+    cached = Path(cache) / f"{path.stem}_{key}.npz" if cache else None
+    if cached is not None and cached.exists():
+        z = np.load(cached)
+        q, t_sim = {k: z[k] for k in z.files if k != "seconds"}, float(z["seconds"])
+    else:
+        t0 = time.perf_counter()
+        q = shake(asset, T, config=config, device=device, workers=1)
+        t_sim = time.perf_counter() - t0
+        if cached is not None:
+            cached.parent.mkdir(parents=True, exist_ok=True)
+            np.savez(cached, seconds=t_sim, **q)
     return {
         "ours": (q["object_in_gripper"] > 0).tolist(),
         "flex": (np.asarray(flex["object_in_gripper"])[idx] > 0).tolist(),
         "fraction": q["success_fraction"].tolist(),
+        "sim": {k: np.asarray(q[k], dtype=float).tolist() for k in SIM_INPUTS + ("non_finite",)},
+        "features": feats.tolist(),
         "index": idx.tolist(),
-        "seconds": time.perf_counter() - t0,
+        "seconds": t_sim,
+        "feature_seconds": t_feat,
     }
 
 
@@ -102,13 +115,39 @@ def line(name: str, f: dict, extra: str = "") -> str:
 
 
 def parse_sets(items: list[str]) -> dict:
-    fields = {f.name: f.type for f in dataclasses.fields(ShakeConfig)}
+    fields = {f.name: str(f.type) for f in dataclasses.fields(ShakeConfig)}
     out = {}
     for it in items:
         k, _, v = it.partition("=")
         if k not in fields:
             sys.exit(f"bench_calibrate: --set {it}: ShakeConfig has no field {k!r}")
-        out[k] = int(v) if fields[k] in ("int", int) else float(v)
+        t = fields[k]
+        out[k] = int(v) if t in ("int", "<class 'int'>") else v if "Literal" in t else float(v)
+    return out
+
+
+def _stack(results: dict, files: list[Path], key: str) -> np.ndarray:
+    return np.concatenate([np.asarray(results[f][key]) for f in files])
+
+
+def _sim_columns(results: dict, files: list[Path]) -> dict:
+    return {k: np.concatenate([np.asarray(results[f]["sim"][k]) for f in files]) for k in SIM_INPUTS + ("non_finite",)}
+
+
+def model_figures(results: dict, train: list[Path], judged: list[Path], cats: dict) -> dict:
+    """Fit the geometry-only and the calibrated model on ``train``; their labels on ``judged``, by category."""
+    y_train = _stack(results, train, "flex")
+    f_train, f_judged = _stack(results, train, "features"), _stack(results, judged, "features")
+    s_train, s_judged = _sim_columns(results, train), _sim_columns(results, judged)
+    out = {}
+    for name, sim_inputs in (("geometry", ()), ("calibrated", SIM_INPUTS)):
+        t0 = time.perf_counter()
+        m = fit_calibration(model_inputs(f_train, s_train, sim_inputs), y_train, sim_inputs=sim_inputs, hand="panda/mesh", reference={})
+        fit_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        p = m.predict(model_inputs(f_judged, s_judged, sim_inputs))
+        p = np.where(s_judged["non_finite"] > 0, 0.0, p) if sim_inputs else p
+        out[name] = {"labels": p >= m.threshold, "fit_seconds": fit_s, "predict_seconds": time.perf_counter() - t0}
     return out
 
 
@@ -117,13 +156,15 @@ def main() -> None:
     p.add_argument("sources", nargs="*", help="ACRONYM grasp files or folders of them (default: ../shared/flex and ../shared/acronym)")
     p.add_argument("--mesh-root", default=None, help="root their object/file is relative to (default: the folder above each file's folder)")
     p.add_argument("--num", type=int, default=200, help="grasps per file (a fixed subsample; 2000: all)")
-    p.add_argument("--half", choices=["fit", "check", "all"], default="all")
+    p.add_argument("--half", choices=["fit", "check", "all"], default="check", help="the half judged (models fit on the other)")
     p.add_argument("--trials", type=int, default=None, help="runs per grasp (default ShakeConfig.trials)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override a ShakeConfig field")
     p.add_argument("--jobs", type=int, default=2, help="files labelled at once (one process each; 1 on CUDA)")
     p.add_argument("--device", default="cpu", help="cpu or cuda[:N]")
     p.add_argument("--quiet", action="store_true", help="no per-file lines")
     p.add_argument("--json", default=None, help="also write the figures to this file")
+    p.add_argument("--sim-only", action="store_true", help="the simulator alone on the judged half (no models; what a search of its constants needs)")
+    p.add_argument("--cache", default=None, metavar="DIR", help="keep the simulator's outcomes per file and configuration here")
     args = p.parse_args()
     sources = args.sources or [s for s in DEFAULT_SOURCES if s.exists()]
     if not sources:
@@ -133,49 +174,62 @@ def main() -> None:
         overrides["trials"] = args.trials
     config = ShakeConfig(**overrides)
     try:
-        files = [(f, *parse_name(f)) for f in grasp_files(sources)]
+        files = [(f, category_of(f), split_half(f)) for f in grasp_files(sources)]
     except GraspFileError as e:
         sys.exit(f"bench_calibrate: {e}")
-    files = [(f, c, i) for f, c, i in files if args.half == "all" or half_of(i) == args.half]
-    print(f"{len(files)} files, {args.num} grasps each, config overrides {overrides or 'none'}")
+    judged_halves = ("fit", "check") if args.half == "all" else (args.half,)
+    models = args.half != "all" and not args.sim_only
+    # the judged half, and the other one too where the models are fitted on it
+    wanted = [(f, c, h) for f, c, h in files if models or h in judged_halves]
+    print(f"{len(wanted)} files, {args.num} grasps each, config overrides {overrides or 'none'}")
     jobs = args.jobs if args.device == "cpu" else 1
     t0 = time.perf_counter()
     results: dict[Path, dict] = {}
     with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
-        futures = {f: pool.submit(label_file, f, args.mesh_root, args.num, config, args.device) for f, _, _ in files}
+        futures = {f: pool.submit(label_file, f, args.mesh_root, args.num, config, args.device, args.cache) for f, _, _ in wanted}
         for f, fut in futures.items():
             try:
                 results[f] = fut.result()
             except (GraspFileError, MeshError, ValueError) as e:  # a bad file is reported, the rest go on
                 print(f"skipped {f.name}: {e}")
     wall = time.perf_counter() - t0
-    report = {"overrides": overrides, "num": args.num, "halves": {}, "files": {f.name: r for f, r in results.items()}}
-    for half in ("fit", "check"):
-        mine = [(f, c) for f, c, i in files if half_of(i) == half and f in results]
+    report = {"overrides": overrides, "num": args.num, "halves": {}, "models": {},
+              "files": {f.name: {k: v for k, v in r.items() if k not in ("features", "sim")} for f, r in results.items()}}
+    cat_of = {f: c for f, c, _ in files}
+    for half in judged_halves:
+        mine = [f for f, _, h in files if h == half and f in results]
+        other = [f for f, _, h in files if h != half and f in results]
         if not mine:
             continue
-        print(f"== {half} half: {len(mine)} objects")
-        cats: dict[str, list] = {}
-        for f, c in mine:
-            r = results[f]
-            o, ref = np.array(r["ours"]), np.array(r["flex"])
-            cats.setdefault(c, []).append((o, ref))
-            if not args.quiet:
-                print(line(f"  {f.stem[:32]}", figures(o, ref), f"  {len(o) / r['seconds']:.1f} grasps/s"))
-        rep = {}
-        for c, parts in sorted(cats.items()):
-            o, ref = (np.concatenate(x) for x in zip(*parts))
-            rep[c] = figures(o, ref)
-            print(line(f"{half} {c} ({len(parts)})", rep[c]))
-        o, ref = (np.concatenate([np.array(results[f][k]) for f, _ in mine]) for k in ("ours", "flex"))
-        rep["pooled"] = figures(o, ref)
-        print(line(f"{half} pooled", rep["pooled"]))
-        report["halves"][half] = rep
+        print(f"== {half} half: {len(mine)} objects" + (f" (models fitted on the other half's {len(other)})" if models else ""))
+        if not args.quiet:
+            for f in mine:
+                r = results[f]
+                print(line(f"  {f.stem[:32]}", figures(np.array(r["ours"]), np.array(r["flex"])), f"  {len(r['ours']) / r['seconds']:.1f} grasps/s"))
+        ref = _stack(results, mine, "flex")
+        cats = np.concatenate([[cat_of[f]] * len(results[f]["flex"]) for f in mine])
+        labellers = {"sim": _stack(results, mine, "ours")}
+        fitted = model_figures(results, other, mine, cats) if models and other else {}
+        labellers.update({k: v["labels"] for k, v in fitted.items()})
+        rep: dict = {}
+        for c in sorted(set(cats)) + ["pooled"]:
+            m = np.ones(len(cats), bool) if c == "pooled" else cats == c
+            rep[c] = {name: figures(lab[m], ref[m]) for name, lab in labellers.items()}
+            n_obj = len({f for f in mine if c == "pooled" or cat_of[f] == c})
+            for name, fig in rep[c].items():
+                print(line(f"{half} {c} ({n_obj}) {name}", fig))
+        report["halves"][half] = {c: v["sim"] for c, v in rep.items()}
+        report["models"][half] = {c: {k: v for k, v in d.items() if k != "sim"} for c, d in rep.items()}
+        if fitted:
+            n = len(ref)
+            feat_s = sum(results[f]["feature_seconds"] for f in mine)
+            for name, v in fitted.items():
+                print(f"{name}: features + model {n / (feat_s + v['predict_seconds']):,.0f} grasps/s in one process "
+                      f"(fit on {len(_stack(results, other, 'flex'))} grasps in {v['fit_seconds']:.1f} s)")
     n = sum(len(r["ours"]) for r in results.values())
     cpu = sum(r["seconds"] for r in results.values())
-    runs = config.trials
-    print(f"speed: {n} grasps x {runs} runs in {wall:.1f} s wall on {jobs} process(es), {args.device}: {n / wall:.1f} grasps/s "
-          f"({n / cpu:.1f} per process)")
+    print(f"sim speed: {n} grasps x {config.trials} runs in {wall:.1f} s wall on {jobs} process(es), {args.device}: "
+          f"{n / wall:.1f} grasps/s ({n / cpu:.1f} per process; cached runs count their first time)")
     report["grasps_per_second"] = n / wall
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=1))

@@ -1,54 +1,55 @@
-"""A seeded random search over a few physical constants of ``ShakeConfig`` on the calibration set's fit half.
+"""Search the shake simulator's constants against FleX on the fit half: Optuna's TPE sampler, logged and resumable.
 
-Each candidate is one ``bench_calibrate.py --half fit`` run (a grasp subsample per file, one run per grasp by
-default); its pooled and per-category figures are appended to a JSON-lines log, so an interrupted search
-resumes where it stopped (candidates already in the log are not run again). The log's best candidates by the
-objective (pooled accuracy on the fit half, ties by F1) are printed at the end. Only the fit half is searched;
-quote the check half of the chosen defaults (``bench_calibrate.py --half check``).
+Each candidate is one ``bench_calibrate.py --half fit --sim-only`` run (a grasp subsample per file, ``--trials``
+runs per grasp). The objective is the fit half's pooled accuracy, less 0.5 x the largest shortfall of a
+category below its majority baseline (every category should beat its own baseline). Every finished candidate
+is one JSON line in ``--log``; a rerun with the same log first replays those lines into the study, so an
+interrupted search resumes where it stopped and nothing is evaluated twice. The check half is never looked at
+here: quote it with ``bench_calibrate.py --half check`` for the chosen constants.
 
-    python benchmarks/calibrate_search.py --log search.jsonl [--candidates 30] [--num 100] [--trials 1]
+    python benchmarks/calibrate_search.py --log search.jsonl [--candidates 150] [--num 50] [--trials 1]
+
+Needs ``optuna`` (``pip install optuna``; a benchmark's dependency, not the package's).
 """
 
 from __future__ import annotations
 
 import argparse
-import itertools
 import json
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
-import numpy as np
-
 HERE = Path(__file__).resolve().parent
 
-#: The constants searched and their values (SI units; see ``sim.ShakeConfig``). Stage 1 (coarse): grip force
-#: 0.3-4 N, rotation 0.3-1.2 rad, 2-4 Hz, translation 2-5 cm, edge radius 2 or 5 mm; stage 2 (this grid,
-#: the default): around stage 1's best (``--stage 1`` runs the coarse grid again).
-STAGES = {
-    1: {
-        "grip_force": [0.3, 0.5, 1.0, 2.0, 4.0],
-        "rotation_amplitude": [0.3, 0.5, 0.8, 1.2],
-        "shake_frequency": [2.0, 3.0, 4.0],
-        "shake_amplitude": [0.02, 0.03, 0.05],
-        "finger_edge_radius": [0.002, 0.005],
-    },
-    2: {
-        "grip_force": [0.7, 1.0, 1.5, 2.0],
-        "rotation_amplitude": [0.3, 0.4, 0.5, 0.6],
-        "shake_frequency": [2.0, 3.0, 4.0],
-        "shake_amplitude": [0.03, 0.05, 0.07],
-        "finger_edge_radius": [0.002, 0.0035, 0.005],
-    },
-}
+
+def space(trial) -> dict:
+    """One candidate: the FleX-protocol switches and the constants, with the ranges searched."""
+    c = {
+        "squeeze": trial.suggest_categorical("squeeze", ["until_grip", "motor"]),
+        "rotation_amplitude": trial.suggest_float("rotation_amplitude", 0.05, 1.0),
+        "shake_amplitude": trial.suggest_float("shake_amplitude", 0.005, 0.06),
+        "shake_frequency": trial.suggest_float("shake_frequency", 1.0, 5.0),
+        "finger_edge_radius": trial.suggest_float("finger_edge_radius", 0.001, 0.006),
+        "close_speed": trial.suggest_float("close_speed", 0.05, 0.4, log=True),
+        "contact_depth": trial.suggest_float("contact_depth", 1e-4, 1e-3, log=True),
+        "contact_friction": trial.suggest_float("contact_friction", 0.5, 7.0, log=True),
+        "finger_margin": trial.suggest_float("finger_margin", 0.0, 0.002),
+    }
+    if trial.suggest_categorical("grip", ["newtons", "per_kg"]) == "newtons":
+        c["grip_force"] = trial.suggest_float("grip_force", 0.3, 10.0, log=True)
+        c["max_grip_acceleration"] = trial.suggest_float("max_grip_acceleration", 100.0, 1000.0, log=True)
+    else:
+        c["grip_acceleration"] = trial.suggest_float("grip_acceleration", 10.0, 300.0, log=True)
+    return c
 
 
 def evaluate(overrides: dict, num: int, trials: int, sources: list[str]) -> dict:
-    """Run ``bench_calibrate.py`` on the fit half with ``overrides``; its JSON report."""
+    """Run ``bench_calibrate.py`` on the fit half with ``overrides``; its JSON report (without per-file data)."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "r.json"
-        cmd = [sys.executable, str(HERE / "bench_calibrate.py"), *sources, "--half", "fit", "--quiet",
+        cmd = [sys.executable, str(HERE / "bench_calibrate.py"), *sources, "--half", "fit", "--sim-only", "--quiet",
                "--num", str(num), "--trials", str(trials), "--json", str(out)]
         cmd += [a for k, v in overrides.items() for a in ("--set", f"{k}={v}")]
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
@@ -57,41 +58,73 @@ def evaluate(overrides: dict, num: int, trials: int, sources: list[str]) -> dict
     return report
 
 
+def objective_of(report: dict) -> float:
+    fit = report["halves"]["fit"]
+    short = max([0.0] + [v["majority"] - v["accuracy"] for c, v in fit.items() if c != "pooled"])
+    return fit["pooled"]["accuracy"] - 0.5 * short
+
+
 def main() -> None:
+    import optuna
+
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("sources", nargs="*", help="passed to bench_calibrate.py (default: its default set)")
     p.add_argument("--log", required=True, help="JSON-lines log (appended; resumes)")
-    p.add_argument("--candidates", type=int, default=30)
-    p.add_argument("--num", type=int, default=100)
+    p.add_argument("--candidates", type=int, default=150, help="candidates in all, those in the log included")
+    p.add_argument("--num", type=int, default=50)
     p.add_argument("--trials", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--stage", type=int, choices=sorted(STAGES), default=2, help="which grid (see STAGES)")
-    p.add_argument("--fix", action="append", default=[], metavar="FIELD=VALUE", help="hold a constant fixed")
     args = p.parse_args()
-    fixed = {k: float(v) for k, _, v in (f.partition("=") for f in args.fix)}
-    space = {k: v for k, v in STAGES[args.stage].items() if k not in fixed}
-    grid = [dict(zip(space, vals)) for vals in itertools.product(*space.values())]
-    order = np.random.default_rng(args.seed).permutation(len(grid))[: args.candidates]
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = optuna.create_study(direction="maximize", sampler=optuna.samplers.TPESampler(seed=args.seed))
     log = Path(args.log)
-    done = [json.loads(line) for line in log.read_text().splitlines()] if log.exists() else []
-    seen = {json.dumps(r["overrides"], sort_keys=True) for r in done}
-    for i in order:
-        cand = {**grid[i], **fixed}
-        key = json.dumps(cand, sort_keys=True)
-        if key in seen:
+    done = [json.loads(line) for line in log.read_text().splitlines() if line.strip()] if log.exists() else []
+    for r in done:  # replay: the sampler learns from what was already measured
+        study.add_trial(optuna.trial.create_trial(params=r["params"], distributions=_distributions(r["params"]), value=r["objective"]))
+    while len(study.trials) < args.candidates:
+        trial = study.ask()
+        cand = space(trial)
+        try:
+            rep = evaluate(cand, args.num, args.trials, args.sources)
+        except subprocess.CalledProcessError as e:
+            study.tell(trial, state=optuna.trial.TrialState.FAIL)
+            print(f"{cand}: failed ({e})", flush=True)
             continue
-        rep = evaluate(cand, args.num, args.trials, args.sources)
-        rep["overrides"] = cand
+        value = objective_of(rep)
+        study.tell(trial, value)
+        rep.update(overrides=cand, params=trial.params, objective=value)
         with log.open("a") as f:
             f.write(json.dumps(rep) + "\n")
         done.append(rep)
         pooled = rep["halves"]["fit"]["pooled"]
-        print(f"{cand}: acc {pooled['accuracy']:.3f} F1 {pooled['f1']:.3f} P {pooled['precision']:.3f} R {pooled['recall']:.3f}", flush=True)
-    ranked = sorted(done, key=lambda r: (r["halves"]["fit"]["pooled"]["accuracy"], r["halves"]["fit"]["pooled"]["f1"]), reverse=True)
+        print(f"[{len(study.trials)}] {cand}: objective {value:.3f} acc {pooled['accuracy']:.3f} P {pooled['precision']:.3f} R {pooled['recall']:.3f}", flush=True)
+    ranked = sorted(done, key=lambda r: r["objective"], reverse=True)
     for r in ranked[:5]:
         fit = r["halves"]["fit"]
         cats = "  ".join(f"{c} {v['accuracy']:.3f}/{v['majority']:.3f}" for c, v in fit.items() if c != "pooled")
-        print(f"best: {r['overrides']}: pooled acc {fit['pooled']['accuracy']:.3f} F1 {fit['pooled']['f1']:.3f}; category acc/majority {cats}")
+        print(f"best: {r['overrides']}: objective {r['objective']:.3f} pooled acc {fit['pooled']['accuracy']:.3f}; category acc/majority {cats}")
+
+
+def _distributions(params: dict) -> dict:
+    """Optuna's distributions of a logged candidate's parameters: the ranges of :func:`space`."""
+    import optuna.distributions as D
+
+    table = {
+        "squeeze": D.CategoricalDistribution(["until_grip", "motor"]),
+        "rotation_amplitude": D.FloatDistribution(0.05, 1.0),
+        "shake_amplitude": D.FloatDistribution(0.005, 0.06),
+        "shake_frequency": D.FloatDistribution(1.0, 5.0),
+        "finger_edge_radius": D.FloatDistribution(0.001, 0.006),
+        "close_speed": D.FloatDistribution(0.05, 0.4, log=True),
+        "contact_depth": D.FloatDistribution(1e-4, 1e-3, log=True),
+        "contact_friction": D.FloatDistribution(0.5, 7.0, log=True),
+        "finger_margin": D.FloatDistribution(0.0, 0.002),
+        "grip": D.CategoricalDistribution(["newtons", "per_kg"]),
+        "grip_force": D.FloatDistribution(0.3, 10.0, log=True),
+        "max_grip_acceleration": D.FloatDistribution(100.0, 1000.0, log=True),
+        "grip_acceleration": D.FloatDistribution(10.0, 300.0, log=True),
+    }
+    return {k: table[k] for k in params}
 
 
 if __name__ == "__main__":

@@ -37,6 +37,9 @@ _SIDE = [
     "patch_z_spread",  # std along the finger of the 3 mm patch's rays (m)
     "patch_y_spread",  # std across the pad of the 3 mm patch's rays (m)
     "y",  # |y| of the nearest hit: offset across the pad (m)
+    "slope_z",  # the surface's slope along the finger at the nearest hit (see _slope)
+    "normal_z",  # approach-axis component of the surface normal at the nearest hit (gripper frame)
+    "normal_y",  # |pad-width component| of it
     "push_arm",  # distance of the centre of mass from the line along the closing axis through the 1 mm patch's centre (m)
     "push_arm_ratio",  # push_arm over the radius of gyration about the axis it turns the object around
 ]
@@ -50,7 +53,12 @@ FEATURE_NAMES = tuple(
         "width",  # object width between the nearest hits: aperture - both gaps (m)
         "width_ratio",  # width / aperture
         "contact_offset",  # distance in the pad plane (y, z) between the two nearest hits (m)
-        "normal_opposition",  # -n_near . n_far at the nearest hits: 1 for parallel opposed faces
+        "normal_opposition",  # product of the two normal cosines: 1 for parallel opposed faces
+        "eject_z",  # approach-axis component of -(n_near + n_far): where an equal squeeze on both pads pushes
+        # the object (positive: towards the tips, out of the hand), nearest hits
+        "eject_y",  # |pad-width component| of it
+        "eject_z_patch",  # likewise with the 3 mm patches' mean normals
+        "eject_y_patch",
         "palm_gap",  # from the palm's front towards the tips, nearest hit on the object (m); finger length if none
         "palm_hit_fraction",  # fraction of the palm's rays that meet the object
         "com_x",  # centre of mass along the closing axis from the middle of the two contacts (m)
@@ -80,8 +88,9 @@ def _pad_grid(gripper: Gripper) -> np.ndarray:
     return np.stack([yy.ravel(), zz.ravel()], axis=1)
 
 
-def _side(t: np.ndarray, normal_x: np.ndarray, grid: np.ndarray, none: float, tip: float) -> dict:
-    """Per-pad features from ``(N, R)`` hit distances (inf: miss) and normal cosines."""
+def _side(t: np.ndarray, normal_x: np.ndarray, normals_g: np.ndarray, grid: np.ndarray, none: float, tip: float) -> dict:
+    """Per-pad features from ``(N, R)`` hit distances (inf: miss), normal cosines and ``(N, R, 3)`` surface
+    normals in the gripper frame."""
     hit = np.isfinite(t)
     any_hit = hit.any(axis=1)
     tt = np.where(hit, t, np.inf)
@@ -112,9 +121,27 @@ def _side(t: np.ndarray, normal_x: np.ndarray, grid: np.ndarray, none: float, ti
         "patch_y_spread": spread(y),
         "y": np.where(any_hit, np.abs(grid[k, 0]), 0.0),
         "_yz": np.where(any_hit[:, None], grid[k], 0.0),
+        "_n": np.where(any_hit[:, None], normals_g[rows, k], 0.0),
+        "_n3": (p3[:, :, None] * normals_g).sum(axis=1) / n3[:, None],
+        "slope_z": _slope(tt, k, gap),
         "_c1": np.column_stack([(p1 * y).sum(axis=1), (p1 * z).sum(axis=1)]) / np.maximum(p1.sum(axis=1), 1)[:, None],
         "_any": any_hit,
     }
+
+
+def _slope(tt: np.ndarray, k: np.ndarray, gap: np.ndarray) -> np.ndarray:
+    """How the object's surface recedes from the pad along the finger around the nearest hit: the gap one
+    ray row towards the tip minus one row towards the palm, over their distance (dimensionless; positive:
+    the surface falls away towards the tip, a squeeze pushes the object out). Missing rows count as the
+    nearest hit plus 1 cm."""
+    nz, ny = PAD_RAYS
+    row, col = k // ny, k % ny
+    rows = np.arange(len(tt))
+    up = np.where(row + 1 < nz, tt[rows, np.minimum(row + 1, nz - 1) * ny + col], np.inf)
+    down = np.where(row > 0, tt[rows, np.maximum(row - 1, 0) * ny + col], np.inf)
+    up = np.where(np.isfinite(up), up, gap + 0.01)
+    down = np.where(np.isfinite(down), down, gap + 0.01)
+    return (up - down) / 2.0
 
 
 def grasp_features(
@@ -166,8 +193,10 @@ def _batch(mesh, T, gripper, mass, com, inertia, caster) -> np.ndarray:
         t, normals = caster.cast_normals(origins.reshape(-1, 3), dirs.reshape(-1, 3))
         t = t.reshape(n, nr)
         t = np.where(t <= a, t, np.inf)
-        cos = -(normals.reshape(n, nr, 3) * direction[:, None, :]).sum(axis=2)
-        sides[sign] = _side(t, cos, grid, a, tip)
+        normals = normals.reshape(n, nr, 3)
+        cos = -(normals * direction[:, None, :]).sum(axis=2)
+        normals_g = np.einsum("nji,nrj->nri", R, normals)  # gripper frame
+        sides[sign] = _side(t, cos, normals_g, grid, a, tip)
     plus_near = sides[1.0]["gap"] <= sides[-1.0]["gap"]
 
     def pick(key, near):
@@ -179,6 +208,8 @@ def _batch(mesh, T, gripper, mass, com, inertia, caster) -> np.ndarray:
     c = np.einsum("nji,nj->ni", R, com[None, :] - p)  # centre of mass, gripper frame (N, 3)
     I_g = np.einsum("nji,jk,nkl->nil", R, inertia, R)  # R^T I R, gripper frame (N, 3, 3)
     for side in sides.values():
+        side["normal_z"] = side["_n"][:, 2]
+        side["normal_y"] = np.abs(side["_n"][:, 1])
         d = c[:, 1:] - side["_c1"]  # (y, z) offset of the COM from the patch centre
         side["push_arm"] = np.where(side["_any"], np.linalg.norm(d, axis=1), 0.0)
         # the push about the axis perpendicular to x and to the offset: inertia about that axis
@@ -197,6 +228,10 @@ def _batch(mesh, T, gripper, mass, com, inertia, caster) -> np.ndarray:
     yz_n, yz_f = pick("_yz", True), pick("_yz", False)
     cols["contact_offset"] = np.linalg.norm(yz_n - yz_f, axis=1)
     cols["normal_opposition"] = cols["near_normal_x"] * cols["far_normal_x"]
+    e = -(pick("_n", True) + pick("_n", False))
+    e3 = -(pick("_n3", True) + pick("_n3", False))
+    cols["eject_z"], cols["eject_y"] = e[:, 2], np.abs(e[:, 1])
+    cols["eject_z_patch"], cols["eject_y_patch"] = e3[:, 2], np.abs(e3[:, 1])
 
     # palm: a 3 x 3 grid over the space between the fingers, from the finger joints' height towards the tips
     z0 = float(gripper.finger_z[0])

@@ -149,12 +149,14 @@ class Contact:
 @wp.struct
 class Schedule:
     """Closing and shaking: the grip force threshold (N) and closing speed (m/s), the step (s), the step
-    indices where closing, settling, the linear shake and the rotation end, and the shake's amplitude (m),
+    index until which the finger drives push (the end of closing, or of the run for motors that keep
+    squeezing), the step indices where closing, settling, the linear shake and the rotation end, and the shake's amplitude (m),
     frequency (Hz) and rotation amplitude (rad)."""
 
     force_threshold: float
     close_speed: float
     dt: float
+    n_squeeze: int
     n_close: int
     n_shake: int
     n_rot: int
@@ -234,6 +236,7 @@ def step(hand: Hand, body: Body, contact: Contact, schedule: Schedule, cloud: Cl
     force_threshold = schedule.force_threshold
     close_speed = schedule.close_speed
     dt = schedule.dt
+    n_squeeze = schedule.n_squeeze
     n_close = schedule.n_close
     n_shake = schedule.n_shake
     n_rot = schedule.n_rot
@@ -276,11 +279,13 @@ def step(hand: Hand, body: Body, contact: Contact, schedule: Schedule, cloud: Cl
     kf = friction_k * env_share[e]
     cf = friction_c * env_share[e]
 
-    # finger velocity controller: close at close_speed until the finger's force reaches the threshold
+    # finger velocity controller: close at close_speed while the finger's force is below the threshold; a
+    # finger never opens (FleX's ratchet). With motors that keep squeezing (n_squeeze = n_end) the drive
+    # stays on through the shake, so a finger follows an object that moves.
     s = fingers[e]
     ff = finger_force[e]
     ds = wp.vec2(0.0, 0.0)
-    if k < n_close:
+    if k < n_squeeze:
         if ff[0] < force_threshold and s[0] > 0.0:
             ds = wp.vec2(-close_speed, ds[1])
         if ff[1] < force_threshold and s[1] > 0.0:

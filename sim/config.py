@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -80,6 +81,20 @@ class ShakeConfig:
         points: at most this many of them per grasp: those near the fingers and palm at the start.
         reach: how far outside the finger region (gripper frame) points are kept (m).
         seed: seed of the surface point sampling.
+        squeeze: the finger drive after closing. ``"until_grip"`` (default): a finger stops where its
+            force first reaches the grip and holds there through the shake. ``"motor"``: FleX's Grasping
+            scene: the velocity target stays on through lift and shake under the force limit, so a finger
+            keeps pressing with the grip force and follows an object that moves (it never reopens either
+            way: FleX moves each finger joint's upper limit to its position, a ratchet).
+        success_test: ``"touch"`` (default, ACRONYM's paper: the object still touches both fingers) or
+            ``"opening"`` (FleX's Grasping scene: the fingers are still held apart by more than
+            ``success_min_opening``; meaningful with ``squeeze="motor"``, whose fingers close on an
+            object that escaped).
+        success_min_opening: the opening test's threshold between the inner finger faces (m). FleX's scene
+            used 2 cm between its Yumi finger bodies; between the Panda's pads a 2 cm test would fail every
+            knife, which FleX holds 0.9-0.99 of, so the default is 1 mm.
+        contact_friction: if set, the Coulomb coefficient of every finger and palm contact instead of the
+            object's friction (FleX's scene: 1.0 on the object, 7.0 on the gripper's shapes).
     """
 
     dt: float = 1e-3
@@ -111,10 +126,20 @@ class ShakeConfig:
     points: int = 768
     reach: float = 0.03
     seed: int = 0
+    squeeze: Literal["until_grip", "motor"] = "until_grip"
+    success_test: Literal["touch", "opening"] = "touch"
+    success_min_opening: float = 0.001
+    contact_friction: float | None = None
 
     def __post_init__(self) -> None:
+        if self.squeeze not in ("until_grip", "motor"):
+            raise ValueError(f"ShakeConfig.squeeze must be 'until_grip' or 'motor', got {self.squeeze!r}")
+        if self.success_test not in ("touch", "opening"):
+            raise ValueError(f"ShakeConfig.success_test must be 'touch' or 'opening', got {self.success_test!r}")
         for k, v in asdict(self).items():
-            if k in ("seed", "finger_tip_inset", "finger_margin", "finger_edge_radius") or (k == "grip_force" and v is None):
+            if k in ("seed", "finger_tip_inset", "finger_margin", "finger_edge_radius", "squeeze", "success_test") or (
+                k in ("grip_force", "contact_friction") and v is None
+            ):
                 continue
             if not (v > 0):
                 raise ValueError(f"ShakeConfig.{k} must be > 0, got {v}")

@@ -168,7 +168,7 @@ def _run(
         body.mass = float(mass)
         body.inertia_body = wp.mat33(*np.asarray(inertia, dtype=np.float32).reshape(-1))
         body.inertia_body_inv = wp.mat33(*np.linalg.inv(inertia).astype(np.float32).reshape(-1))
-        body.mu = float(friction)
+        body.mu = float(friction if config.contact_friction is None else config.contact_friction)
         contact = _kernels.Contact()
         contact.k_point, contact.c_point = float(k_point), float(c_point)
         contact.friction_k = float(k_point * config.friction_stiffness_ratio)
@@ -178,6 +178,7 @@ def _run(
         schedule = _kernels.Schedule()
         schedule.force_threshold, schedule.close_speed, schedule.dt = float(grip), float(config.close_speed), float(dt)
         schedule.n_close, schedule.n_shake, schedule.n_rot, schedule.n_end = n_close, n_shake, n_rot, n_end
+        schedule.n_squeeze = n_end if config.squeeze == "motor" else n_close
         schedule.amp, schedule.freq = float(config.shake_amplitude), float(config.shake_frequency)
         schedule.rot_amp = float(config.rotation_amplitude)
         cloud = _kernels.Cloud()
@@ -211,8 +212,12 @@ def _run(
         xe, qe = x.numpy(), q.numpy()
         xc, qc = closed_x.numpy(), closed_q.numpy()
         tch = touches.numpy()
+        opening = fingers.numpy().sum(axis=1)
         non_finite = bad.numpy().astype(bool) | ~np.isfinite(xe).all(axis=1)
-    held = (tch[:, 0] > 0) & (tch[:, 1] > 0) & ~non_finite
+    if config.success_test == "opening":  # FleX's: the object still holds the fingers apart
+        held = (opening > config.success_min_opening) & ~non_finite
+    else:  # ACRONYM's: the object still touches both fingers
+        held = (tch[:, 0] > 0) & (tch[:, 1] > 0) & ~non_finite
     # linear motion of the object frame's origin (the pose ACRONYM stores), not of the centre of mass
     x0, xc, xe = _origin(x0, q0, com), _origin(xc, qc, com), _origin(xe, qe, com)
     return {
