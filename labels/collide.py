@@ -250,6 +250,25 @@ def _inner_box(planes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return c, h * 0.999
 
 
+def _piece_tables(piece: trimesh.Trimesh, planes: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> dict[str, np.ndarray]:
+    """A hand piece's precomputed tables: the smallest width (:func:`_min_width`), the inner box
+    (:func:`_inner_box`) and the inside/outside grid (:func:`_cell_grid`), built once per machine and geometry
+    (:func:`labels.diskcache.cached_arrays`, keyed by the piece's planes, vertices and bounds)."""
+    from labels.diskcache import cached_arrays
+
+    def build() -> dict[str, np.ndarray]:
+        c, h = _inner_box(planes) if len(planes) else (np.zeros(3), np.zeros(3))
+        origin, cell, grid, sdf = _cell_grid(planes, lo, hi)
+        return {
+            "max_fit_width": np.float64(_min_width(piece.vertices, planes) if len(planes) else 0.0),
+            "inner_centre": c, "inner_half": h,
+            "grid_origin": origin, "grid_cell": np.float64(cell), "grid": grid, "sdf": sdf,
+        }
+
+    inputs = [planes, piece.vertices, lo, hi, GRID_CELL, EPS]
+    return cached_arrays("hand_pieces", 1, inputs, build)
+
+
 class _Hand:
     """A hand as kernel input: P pieces (solid boxes or closed surfaces), gripper frame, and their FCL shapes."""
 
@@ -278,13 +297,11 @@ class _Hand:
         s.plane_first = wp.array(np.r_[0, np.cumsum(counts)[:-1]].astype(np.int32), dtype=wp.int32, device=device)
         all_planes = np.concatenate(planes) if counts.sum() else np.zeros((1, 4))
         s.planes = wp.array(all_planes, dtype=wp.vec4d, device=device)
-        s.max_fit_width = wp.array(
-            np.array([_min_width(p.vertices, q) if len(q) else 0.0 for p, q in zip(self.pieces, planes)]), dtype=wp.float64, device=device
-        )
-        inner = [_inner_box(q) if len(q) else np.zeros((2, 3)) for q in planes]
-        s.inner_centre = wp.array(np.array([c for c, _ in inner]), dtype=wp.vec3d, device=device)
-        s.inner_half = wp.array(np.array([h for _, h in inner]), dtype=wp.vec3d, device=device)
-        grids = [_cell_grid(q, lo_, hi_) for q, lo_, hi_ in zip(planes, lo, hi)]
+        tables = [_piece_tables(p, q, lo_, hi_) for p, q, lo_, hi_ in zip(self.pieces, planes, lo, hi)]
+        s.max_fit_width = wp.array(np.array([float(t["max_fit_width"]) for t in tables]), dtype=wp.float64, device=device)
+        s.inner_centre = wp.array(np.array([t["inner_centre"] for t in tables]), dtype=wp.vec3d, device=device)
+        s.inner_half = wp.array(np.array([t["inner_half"] for t in tables]), dtype=wp.vec3d, device=device)
+        grids = [(t["grid_origin"], float(t["grid_cell"]), t["grid"], t["sdf"]) for t in tables]
         s.grid_origin = wp.array(np.array([g[0] for g in grids]), dtype=wp.vec3d, device=device)
         s.grid_cell = wp.array(np.array([g[1] for g in grids]), dtype=wp.float64, device=device)
         s.grid_dims = wp.array(np.array([g[2].shape for g in grids], dtype=np.int32), dtype=wp.vec3i, device=device)

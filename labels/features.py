@@ -37,6 +37,7 @@ _SIDE = [
     "patch_z_spread",  # std along the finger of the 3 mm patch's rays (m)
     "patch_y_spread",  # std across the pad of the 3 mm patch's rays (m)
     "y",  # |y| of the nearest hit: offset across the pad (m)
+    *[f"row{r}" for r in range(PAD_RAYS[0])],
     "slope_z",  # the surface's slope along the finger at the nearest hit (see _slope)
     "normal_z",  # approach-axis component of the surface normal at the nearest hit (gripper frame)
     "normal_y",  # |pad-width component| of it
@@ -124,6 +125,7 @@ def _side(t: np.ndarray, normal_x: np.ndarray, normals_g: np.ndarray, grid: np.n
         "_n": np.where(any_hit[:, None], normals_g[rows, k], 0.0),
         "_n3": (p3[:, :, None] * normals_g).sum(axis=1) / n3[:, None],
         "slope_z": _slope(tt, k, gap),
+        **{f"row{r}": np.where(np.isfinite(tt.reshape(len(tt), PAD_RAYS[0], PAD_RAYS[1]).min(axis=2)[:, r]), tt.reshape(len(tt), PAD_RAYS[0], PAD_RAYS[1]).min(axis=2)[:, r] - gap, 0.02) for r in range(PAD_RAYS[0])},
         "_c1": np.column_stack([(p1 * y).sum(axis=1), (p1 * z).sum(axis=1)]) / np.maximum(p1.sum(axis=1), 1)[:, None],
         "_any": any_hit,
     }

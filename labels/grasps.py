@@ -11,7 +11,7 @@ __all__ = ["GraspSet", "check_rigid", "SUCCESS_KEY"]
 #: Quality dataset that holds the binary outcome of a label source (ACRONYM's name).
 SUCCESS_KEY = "object_in_gripper"
 #: Label sources in order of preference when a caller does not name one.
-SOURCE_PREFERENCE = ("flex", "warp")
+SOURCE_PREFERENCE = ("flex", "calibrated", "warp")
 
 
 def check_rigid(T: np.ndarray, *, what: str, atol: float = 1e-4) -> np.ndarray:
@@ -74,7 +74,8 @@ class GraspSet:
         return [s for s, m in self.qualities.items() if SUCCESS_KEY in m]
 
     def label_source(self, source: str | None = None) -> str | None:
-        """The source used for :meth:`success`: ``source`` if given, else flex, else warp, else None."""
+        """The source used for :meth:`success`: ``source`` if given, else flex, else calibrated
+        (labels calibrated to a reference, ``scenegen calibrate``), else warp, else None."""
         if source is not None:
             if source not in self.sources:
                 raise KeyError(f"no labels from source {source!r}; have {self.sources}")

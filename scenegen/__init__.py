@@ -4,27 +4,39 @@ The package's lower floor, its records and files, is what ``import scenegen`` gi
 reads a scene ``.h5``; :func:`load_asset` loads an object from any source; :func:`make_scene` places
 objects; :class:`Dataset` reads a dataset. The upper floor, the application (``scenegen.pipeline``,
 ``scenegen.dataset``, ``scenegen.views``, ``scenegen.cgn``, ``scenegen.stats``, ``scenegen.executors``,
-``scenegen.cli``), is imported on its own; see ``docs/layout.md``.
+``scenegen.cli``), is imported on its own; see ``docs/layout.md``. Names load on first use.
 """
 
-from scenegen.assets import ObjectAsset, load_mesh
-from scenegen.dataset_files import Dataset, DatasetScene
-from scenegen.demo import DEMO_OBJECTS, demo_asset, demo_table
-from scenegen.errors import (
-    DatasetError,
-    MeshError,
-    PlacementError,
-    SceneFileError,
-    ScenegenError,
-    SupportError,
-    UsageError,
-    ViewFileError,
-)
-from scenegen.placement import PlacementFailure, PlacementOptions
-from scenegen.scene import Scene, SceneGrasps, SceneObject, add_scene_grasps, make_scene
-from scenegen.scene_io import export_scene_mesh, load_scene, save_scene
-from scenegen.sources import ObjectOptions, expand_sources, load_asset
-from scenegen.support import SupportSurface, find_support_surfaces
+import importlib
+
+#: Where each public name lives (loaded on first use, so that ``scenegen --help`` and the light commands do not
+#: pay for trimesh, scipy and the rest).
+_HOMES = {
+    "scenegen.assets": ("ObjectAsset", "load_mesh"),
+    "scenegen.dataset_files": ("Dataset", "DatasetScene"),
+    "scenegen.demo": ("DEMO_OBJECTS", "demo_asset", "demo_table"),
+    "scenegen.errors": ("DatasetError", "MeshError", "PlacementError", "SceneFileError", "ScenegenError", "SupportError", "UsageError", "ViewFileError"),
+    "scenegen.placement": ("PlacementFailure", "PlacementOptions"),
+    "scenegen.scene": ("Scene", "SceneGrasps", "SceneObject", "add_scene_grasps", "make_scene"),
+    "scenegen.scene_io": ("export_scene_mesh", "load_scene", "save_scene"),
+    "scenegen.sources": ("ObjectOptions", "expand_sources", "load_asset"),
+    "scenegen.support": ("SupportSurface", "find_support_surfaces"),
+}
+_HOME_OF = {name: module for module, names in _HOMES.items() for name in names}
+
+
+def __getattr__(name: str):
+    module = _HOME_OF.get(name)
+    if module is None:
+        raise AttributeError(f"module 'scenegen' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(list(globals()) + list(_HOME_OF))
+
 
 __all__ = [
     "Dataset",

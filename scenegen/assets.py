@@ -106,7 +106,7 @@ class ObjectAsset:
 
     @functools.cached_property
     def stable_poses(self) -> tuple[np.ndarray, np.ndarray]:
-        """Stable resting poses from trimesh, computed once.
+        """Stable resting poses from trimesh, computed once per machine and mesh (cached on disk).
 
         Returns:
             ``(K, 4, 4)`` transforms that rest the mesh on the z = 0 plane and ``(K,)`` probabilities
@@ -116,19 +116,26 @@ class ObjectAsset:
         Raises:
             MeshError: the centre of mass is not strictly inside the convex hull (a broken mesh).
         """
-        hull = stable_pose_hull(self.mesh)
-        if not com_inside_hull(hull, self.com):
-            # trimesh's stable-pose search does not end for a centre of mass on or outside the hull
-            raise MeshError(
-                f"{self.source}: the centre of mass {np.round(self.com, 6).tolist()} is not inside the object's convex "
-                "hull, so the object has no stable resting pose (the mesh is broken; repair it, or use --orientation upright)"
-            )
-        T, p = trimesh.poses.compute_stable_poses(hull, center_mass=self.com, sigma=0.0, n_samples=1)
-        T = np.asarray(T, dtype=np.float64)
-        p = np.asarray(p, dtype=np.float64)
-        if len(T) == 0 or p.sum() <= 0:
-            T, p = np.eye(4)[None], np.ones(1)
-        return T, p / p.sum()
+        from labels.diskcache import cached_arrays
+
+        def build() -> dict[str, np.ndarray]:
+            hull = stable_pose_hull(self.mesh)
+            if not com_inside_hull(hull, self.com):
+                # trimesh's stable-pose search does not end for a centre of mass on or outside the hull
+                raise MeshError(
+                    f"{self.source}: the centre of mass {np.round(self.com, 6).tolist()} is not inside the object's convex "
+                    "hull, so the object has no stable resting pose (the mesh is broken; repair it, or use --orientation upright)"
+                )
+            T, p = trimesh.poses.compute_stable_poses(hull, center_mass=self.com, sigma=0.0, n_samples=1)
+            T = np.asarray(T, dtype=np.float64)
+            p = np.asarray(p, dtype=np.float64)
+            if len(T) == 0 or p.sum() <= 0:
+                T, p = np.eye(4)[None], np.ones(1)
+            return {"T": T, "p": p / p.sum()}
+
+        # once per machine and mesh (keyed by the mesh's vertices, faces and centre of mass)
+        out = cached_arrays("stable_poses", 1, [self.mesh.vertices, self.mesh.faces, self.com, STABLE_POSE_HULL_FACES], build)
+        return out["T"], out["p"]
 
     @functools.cached_property
     def hull_vertices(self) -> np.ndarray:

@@ -56,12 +56,13 @@ SIM_INPUTS = (
 )
 
 #: LightGBM's settings for the fit: small trees, strong leaves (tens of objects, thousands of grasps each),
-#: row and column subsampling; seeded and deterministic.
+#: row and column subsampling; seeded and deterministic. Chosen by 4-fold cross-validation over the objects
+#: of the FleX set's fit half (accuracy 0.879; 15 leaves of 100: 0.878, 7 of 400: 0.868, 63 of 200: 0.881).
 _LGB_PARAMS = {
     "objective": "binary",
     "learning_rate": 0.05,
-    "num_leaves": 15,
-    "min_data_in_leaf": 100,
+    "num_leaves": 31,
+    "min_data_in_leaf": 200,
     "feature_fraction": 0.8,
     "bagging_fraction": 0.8,
     "bagging_freq": 1,

@@ -1,0 +1,67 @@
+"""Derived arrays cached on disk, keyed by the content they are derived from.
+
+Precomputations that depend only on geometry (the hand pieces' inside/outside grids, say) are built once per
+machine instead of once per process: each is an ``.npz`` file named by the SHA-256 of its kind, a version
+and the bytes of its inputs, under the user's cache folder (``platformdirs.user_cache_dir("scenegen")``) or
+``$SCENEGEN_CACHE_DIR``; ``SCENEGEN_CACHE_DIR=off`` turns the cache off. Files are written atomically; a
+damaged or unreadable file is rebuilt, and a cache folder that cannot be written only costs the rebuild.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import zipfile
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from labels.atomic import atomic_output
+
+__all__ = ["cache_dir", "cached_arrays"]
+
+log = logging.getLogger(__name__)
+
+
+def cache_dir() -> Path | None:
+    """The cache folder, or None when the cache is off."""
+    env = os.environ.get("SCENEGEN_CACHE_DIR")
+    if env is not None:
+        return None if env.strip().lower() in ("", "off", "0", "none") else Path(env)
+    import platformdirs
+
+    return Path(platformdirs.user_cache_dir("scenegen", appauthor=False))
+
+
+def cached_arrays(kind: str, version: int, inputs: list, build: Callable[[], dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """The arrays ``build()`` returns for ``inputs``, from the cache when it holds them.
+
+    Args:
+        kind: a folder name for this kind of precomputation.
+        version: bump it when ``build`` changes what it returns for the same inputs.
+        inputs: the arrays and numbers the result depends on (all of them).
+        build: computes ``{name: array}``.
+    """
+    h = hashlib.sha256(f"{kind}/{version}".encode())
+    for x in inputs:
+        a = np.ascontiguousarray(np.asarray(x, dtype=np.float64))
+        h.update(str(a.shape).encode())
+        h.update(a.tobytes())
+    root = cache_dir()
+    path = root / kind / f"{h.hexdigest()}.npz" if root is not None else None
+    if path is not None and path.exists():
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                return {k: z[k] for k in z.files}
+        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
+            log.debug("cache file %s unreadable (%s): rebuilding it", path, e)
+    out = build()
+    if path is not None:
+        try:
+            with atomic_output(path) as tmp:
+                np.savez(tmp, **out)
+        except OSError as e:
+            log.debug("cannot write the cache file %s (%s)", path, e)
+    return out
