@@ -79,7 +79,9 @@ def label_file(path: Path, mesh_root: str | None, num: int, config: ShakeConfig,
     if cached is not None and cached.exists():
         z = np.load(cached)
         q, t_sim = {k: z[k] for k in z.files if k != "seconds"}, float(z["seconds"])
+        was_cached = True
     else:
+        was_cached = False
         t0 = time.perf_counter()
         q = shake(asset, T, config=config, device=device, workers=1)
         t_sim = time.perf_counter() - t0
@@ -94,6 +96,7 @@ def label_file(path: Path, mesh_root: str | None, num: int, config: ShakeConfig,
         "features": feats.tolist(),
         "index": idx.tolist(),
         "seconds": t_sim,
+        "cached": was_cached,
         "feature_seconds": t_feat,
     }
 
@@ -147,8 +150,24 @@ def model_figures(results: dict, train: list[Path], judged: list[Path], cats: di
         t0 = time.perf_counter()
         p = m.predict(model_inputs(f_judged, s_judged, sim_inputs))
         p = np.where(s_judged["non_finite"] > 0, 0.0, p) if sim_inputs else p
-        out[name] = {"labels": p >= m.threshold, "fit_seconds": fit_s, "predict_seconds": time.perf_counter() - t0}
+        out[name] = {"labels": p >= m.threshold, "fit_seconds": fit_s, "predict_seconds": time.perf_counter() - t0, "model": m}
     return out
+
+
+def apply_speed(model, path: Path, mesh_root: str | None, repeats: int = 3) -> tuple[int, float]:
+    """Grasps/s of a geometry-only model applied to every grasp of one file in this process (ray caster,
+    features, model; the median of ``repeats``), the way label-grasps applies it."""
+    from scenegen.calibrate import apply_calibration
+
+    gf = load_grasps(path)
+    asset = load_asset(path, mesh_root=mesh_root)
+    _ = asset.work_mesh, asset.mass  # loading, not calibration
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        apply_calibration(model, asset, gf.grasps.transforms)
+        times.append(time.perf_counter() - t0)
+    return len(gf.grasps), float(np.median(times))
 
 
 def main() -> None:
@@ -224,12 +243,21 @@ def main() -> None:
             n = len(ref)
             feat_s = sum(results[f]["feature_seconds"] for f in mine)
             for name, v in fitted.items():
-                print(f"{name}: features + model {n / (feat_s + v['predict_seconds']):,.0f} grasps/s in one process "
-                      f"(fit on {len(_stack(results, other, 'flex'))} grasps in {v['fit_seconds']:.1f} s)")
+                print(f"{name}: fitted on {len(_stack(results, other, 'flex'))} grasps in {v['fit_seconds']:.1f} s")
+            n_all, sec = apply_speed(fitted["geometry"]["model"], mine[0], args.mesh_root)
+            print(f"calibration speed (geometry-only model, ray casting + features + model, one process): {n_all} grasps of "
+                  f"{mine[0].name} in {sec:.2f} s = {n_all / sec:,.0f} grasps/s; the calibrated labels also need the "
+                  f"simulator's outcomes, so they run at the simulator's speed below")
+            report["calibration_grasps_per_second"] = n_all / sec
     n = sum(len(r["ours"]) for r in results.values())
     cpu = sum(r["seconds"] for r in results.values())
+    if any(r["cached"] for r in results.values()):  # the cache's runs: their own time, spread over the processes
+        wall = cpu / jobs
+        note = ", the simulator's outcomes from the cache: their first run's time"
+    else:
+        note = ""
     print(f"sim speed: {n} grasps x {config.trials} runs in {wall:.1f} s wall on {jobs} process(es), {args.device}: "
-          f"{n / wall:.1f} grasps/s ({n / cpu:.1f} per process; cached runs count their first time)")
+          f"{n / wall:.1f} grasps/s ({n / cpu:.1f} per process{note})")
     report["grasps_per_second"] = n / wall
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=1))
