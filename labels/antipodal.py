@@ -85,7 +85,8 @@ def grasp_frames(centres: np.ndarray, axes: np.ndarray, angles: np.ndarray, grip
 
 
 def points_in_box(points: np.ndarray, box: np.ndarray, T_object_gripper: np.ndarray) -> np.ndarray:
-    """Count object points inside a gripper-frame box for each grasp.
+    """Count object points inside a gripper-frame box for each grasp (one Warp launch on the CPU over the
+    grasps, :mod:`labels._region_kernels`).
 
     Args:
         points: ``(P, 3)`` points in the object frame.
@@ -95,14 +96,24 @@ def points_in_box(points: np.ndarray, box: np.ndarray, T_object_gripper: np.ndar
     Returns:
         ``(N,)`` int counts.
     """
-    T_inv = np.linalg.inv(T_object_gripper)
-    counts = np.empty(len(T_inv), dtype=np.int64)
-    step = max(1, 4_000_000 // max(len(points), 1))
-    for s in range(0, len(T_inv), step):
-        Ti = T_inv[s : s + step]
-        local = Ti[:, :3, :3] @ points.T + Ti[:, :3, 3:]  # (n,3,P)
-        counts[s : s + step] = np.all((local >= box[0][:, None]) & (local <= box[1][:, None]), axis=1).sum(axis=1)
-    return counts
+    from labels import _region_kernels
+    from labels.warp_init import init_warp
+
+    wp = init_warp()
+    n = len(T_object_gripper)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    T_inv = np.linalg.inv(np.asarray(T_object_gripper, dtype=np.float64))
+    box = np.asarray(box, dtype=np.float64)
+    with wp.ScopedDevice("cpu"):
+        counts = wp.zeros(n, dtype=int)
+        wp.launch(
+            _region_kernels.count_region_points,
+            dim=n,
+            inputs=[wp.array(np.asarray(points, np.float64), dtype=wp.vec3d), wp.array(np.ascontiguousarray(T_inv), dtype=wp.mat44d),
+                    wp.vec3d(*box[0]), wp.vec3d(*box[1]), counts],
+        )
+        return counts.numpy().astype(np.int64)
 
 
 def sample_surface(mesh: trimesh.Trimesh, count: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

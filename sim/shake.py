@@ -86,7 +86,7 @@ def _select_points(
     """
     import warp as wp
 
-    from sim import _kernels
+    from labels import _region_kernels
 
     lo, hi = _selection_box(gripper, config)
     n = len(T_g_o)
@@ -94,14 +94,14 @@ def _select_points(
     T_wp = wp.array(np.ascontiguousarray(T_g_o, np.float64), dtype=wp.mat44d)
     region = (wp.vec3d(*lo), wp.vec3d(*hi))
     counts = wp.zeros(n, dtype=int)
-    wp.launch(_kernels.count_region_points, dim=n, inputs=[cloud_wp, T_wp, *region, counts])
+    wp.launch(_region_kernels.count_region_points, dim=n, inputs=[cloud_wp, T_wp, *region, counts])
     found = counts.numpy().astype(np.int64)
     # thin each environment on its own, so results do not depend on how grasps are batched
     stride = np.maximum(1, -(-found // config.points))
     kept = -(-found // stride)
     env_points = wp.full((n, max(1, int(kept.max(initial=0)))), -1, dtype=int)
     radius = wp.zeros(n, dtype=float)
-    wp.launch(_kernels.list_region_points, dim=n, inputs=[cloud_wp, body, T_wp, *region, wp.array(stride.astype(np.int32), dtype=int), env_points, radius])
+    wp.launch(_region_kernels.list_region_points, dim=n, inputs=[cloud_wp, body, T_wp, *region, wp.array(stride.astype(np.int32), dtype=int), env_points, radius])
     return env_points, kept.astype(np.int32), (area / len(cloud)) * stride.astype(np.float32), radius
 
 
