@@ -408,20 +408,32 @@ def choose_scale(
         (none of them): 1.0 - the mesh keeps its own units.
 
     Raises:
-        ValueError: more than one option, or a non-positive value.
+        UsageError: more than one option, a non-positive value, or a result whose longest side is outside
+            :data:`PLAUSIBLE_SIZE`.
     """
     given = [scale is not None, size is not None, bool(random_size)]
     if sum(given) > 1:
         raise UsageError(f"{where}: give at most one of scale, size and random size")
     extent = float(np.max(mesh.extents))
+
+    def plausible(factor: float, what: str) -> float:
+        # the same bounds as a file read in its own units: a table-top object or a table, in metres
+        side = extent * factor
+        if not PLAUSIBLE_SIZE[0] <= side <= PLAUSIBLE_SIZE[1]:
+            raise UsageError(
+                f"{where}: {what} makes its longest side {side:g} m, outside {PLAUSIBLE_SIZE[0] * 1000:g} mm - "
+                f"{PLAUSIBLE_SIZE[1]:g} m"
+            )
+        return factor
+
     if scale is not None:
         if not (np.isfinite(scale) and scale > 0):
             raise UsageError(f"{where}: scale must be a positive number, got {scale}")
-        return float(scale)
+        return plausible(float(scale), f"scale {scale:g}")
     if size is not None:
         if not (np.isfinite(size) and size > 0):
             raise UsageError(f"{where}: size must be a positive length in metres, got {size}")
-        return float(size) / extent
+        return plausible(float(size) / extent, f"size {size:g} m")
     if random_size:
         if rng is None:
             raise UsageError("random size needs a numpy Generator")

@@ -228,10 +228,23 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _refuse_overwriting_inputs(outputs: dict[str, str | None], inputs: list[str]) -> None:
+    """A one-line error when an output path (flag -> path) is one of the input files: writing it would
+    destroy the input."""
+    ins = {}
+    for p in inputs:
+        if p and not str(p).startswith("demo:") and Path(p).exists():
+            ins[Path(p).resolve()] = p
+    for flag, out in outputs.items():
+        if out and Path(out).resolve() in ins:
+            raise UsageError(f"{flag} {out}: is one of the inputs ({ins[Path(out).resolve()]}); writing it would destroy it")
+
+
 def _make_scene(args) -> int:
     from scenegen.pipeline import DEMO_SOURCES, SceneRequest, build_scene
     from scenegen.scene_io import export_scene_mesh, save_scene
 
+    _refuse_overwriting_inputs({"--out": args.out, "--export": args.export}, [args.support, *(args.objects or [])])
     if args.out and not args.out.endswith(".h5"):
         raise UsageError(f"--out {args.out}: the scene file must end in .h5")
     if args.export and Path(args.export).suffix.lower() not in (".glb", ".obj"):
@@ -552,6 +565,7 @@ def _sample_grasps(args) -> int:
     from scenegen.sources import relative_mesh_file
     from labels import panda, write_grasp_file
 
+    _refuse_overwriting_inputs({"--out": args.out}, [args.mesh])
     t0 = time.perf_counter()
     out = Path(args.out)
     rng = np.random.default_rng(args.seed)

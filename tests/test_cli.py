@@ -91,6 +91,11 @@ def test_bad_option_values(tmp_path):
         r = run("make-scene", *args, "--out", str(tmp_path / "x.h5"))
         assert r.returncode == 2 and "Traceback" not in r.stderr
         assert not (tmp_path / "x.h5").exists()
+    # a size or a scale whose object could not stand on a table (a 1000 km mug; a 1 micrometre one)
+    for args, words in ((["--object-size", "1e6"], "size 1e+06 m makes its longest side"), (["--object-scale", "1e-5"], "outside 1 mm - 10 m")):
+        r = run("make-scene", *args, "--out", str(tmp_path / "x.h5"))
+        assert r.returncode == 2 and words in r.stderr and "Traceback" not in r.stderr, r.stderr
+        assert not (tmp_path / "x.h5").exists()
 
 
 def test_sample_grasps_command(tmp_path):
@@ -304,3 +309,15 @@ def test_export_says_when_nothing_is_labelled(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "wrote 1 scenes with 0 successful collision-free grasps" in r.stdout
     assert "no grasp of" in r.stderr and "is a labelled success" in r.stderr and "--label" in r.stderr
+
+
+def test_an_output_that_is_an_input_is_refused(tmp_path):
+    box = tmp_path / "box.obj"
+    trimesh.creation.box(extents=[0.05, 0.05, 0.05]).export(box)
+    before = box.read_bytes()
+    r = run("sample-grasps", str(box), "--out", str(box))
+    assert r.returncode == 2 and "is one of the inputs" in r.stderr and "Traceback" not in r.stderr
+    assert box.read_bytes() == before  # the input mesh is untouched
+    r = run("make-scene", "--objects", str(box), "--export", str(box), "--out", str(tmp_path / "s.h5"))
+    assert r.returncode == 2 and "--export" in r.stderr and box.read_bytes() == before
+    assert not (tmp_path / "s.h5").exists()

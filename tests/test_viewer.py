@@ -91,7 +91,8 @@ def test_viewer_shows_grasps_and_filters_by_label(scene_path, browser):
                 break
         assert v.label_boxes["failure"].value is False  # the server saw the click
         assert not any(label == "failure" for _, label in v._grasp_nodes)
-        shot = _wait_for(page, lambda s: _count(s, "failure") < 5, timeout=30)
+        # wait for the whole expected picture: a frame caught while the client redraws shows neither label
+        shot = _wait_for(page, lambda s: _count(s, "failure") < 5 and _count(s, "success") > 30, timeout=30)
         assert _count(shot, "failure") < 5 and _count(shot, "success") > 30
         page.close()
     finally:
