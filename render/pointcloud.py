@@ -76,6 +76,9 @@ def write_point_cloud(
     try:
         if not o3d.io.write_point_cloud(tmp, pc, write_ascii=False):
             raise OSError(f"{path}: open3d could not write the point cloud")
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, path.stat().st_mode & 0o7777 if path.exists() else 0o666 & ~umask)  # not mkstemp's 0600
         os.replace(tmp, path)
     finally:
         with contextlib.suppress(FileNotFoundError):

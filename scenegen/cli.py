@@ -442,6 +442,16 @@ def _label_job(asset, grasp_file, path: Path, *, relabel: bool) -> _LabelJob:
     return _LabelJob(path, grasp_file, asset, np.flatnonzero(np.asarray(q["object_in_gripper"]) < 0))
 
 
+def _check_device_flag(device: str) -> None:
+    """The simulator's device, checked once before any work: a one-line error naming the flag."""
+    from sim.shake import check_device
+
+    try:
+        check_device(device)
+    except ValueError as e:
+        raise UsageError(f"--device {device}: {e}") from None
+
+
 def _calibration_path(path: str | None, *, label: bool) -> str | None:
     """The absolute path of a calibration model, checked up front (format, and that its simulator inputs
     will be there)."""
@@ -458,6 +468,8 @@ def _calibration_path(path: str | None, *, label: bool) -> str | None:
 def _calibrate(args) -> int:
     from scenegen.calibrate import calibrate
 
+    if args.sim:
+        _check_device_flag(args.device)
     t0 = time.perf_counter()
     model, ref = calibrate(args.references, out=args.out, mesh_root=args.mesh_root, source=args.source, num=args.num,
                            seed=args.seed, with_sim=args.sim, trials=args.trials, device=args.device)
@@ -535,6 +547,7 @@ def _label_grasps(args) -> int:
     from labels import read_grasp_file
     from scenegen.sources import ObjectOptions, expand_sources
 
+    _check_device_flag(args.device)
     calibration = None
     if args.calibration:
         from sim.calibration import CalibrationModel
@@ -566,6 +579,8 @@ def _sample_grasps(args) -> int:
     from labels import panda, write_grasp_file
 
     _refuse_overwriting_inputs({"--out": args.out}, [args.mesh])
+    if args.label:
+        _check_device_flag(args.device)
     t0 = time.perf_counter()
     out = Path(args.out)
     rng = np.random.default_rng(args.seed)

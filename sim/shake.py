@@ -22,7 +22,7 @@ from labels.antipodal import sample_surface
 from labels.warp_init import init_warp
 from sim.config import ShakeConfig
 
-__all__ = ["shake", "SOURCE", "QUALITY_KEYS", "FLOAT_QUALITY_KEYS"]
+__all__ = ["shake", "check_device", "SOURCE", "QUALITY_KEYS", "FLOAT_QUALITY_KEYS"]
 
 log = logging.getLogger(__name__)
 
@@ -240,7 +240,7 @@ def _check_gripper(gripper: Gripper) -> None:
         )
 
 
-def _check_device(device: str) -> None:
+def check_device(device: str) -> None:
     """Raise a clear ValueError for a device name Warp cannot run here, before any work starts."""
     if not re.fullmatch(r"cpu|cuda(:\d+)?", device):
         raise ValueError(f"device must be 'cpu', 'cuda' or 'cuda:N', got {device!r}")
@@ -287,7 +287,7 @@ def shake(
         linear (m) and angular (rad), ``started_in_collision`` and ``non_finite`` (int64 flags; a
         non-finite grasp is a failure with infinite shaking motion).
     """
-    _check_device(device)
+    check_device(device)
     T = grasps.transforms if isinstance(grasps, GraspSet) else np.asarray(grasps, dtype=np.float64).reshape(-1, 4, 4)
     gripper = gripper or panda()
     _check_gripper(gripper)

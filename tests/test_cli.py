@@ -321,3 +321,14 @@ def test_an_output_that_is_an_input_is_refused(tmp_path):
     r = run("make-scene", "--objects", str(box), "--export", str(box), "--out", str(tmp_path / "s.h5"))
     assert r.returncode == 2 and "--export" in r.stderr and box.read_bytes() == before
     assert not (tmp_path / "s.h5").exists()
+
+
+def test_a_bad_device_is_refused_before_any_work(tmp_path):
+    out = tmp_path / "g.h5"
+    r = run("sample-grasps", "demo:box", "--grasps", "10", "--out", str(out), "--label", "--device", "tpu")
+    assert r.returncode == 2 and "--device tpu" in r.stderr and "Traceback" not in r.stderr
+    assert not out.exists()  # nothing sampled, nothing written
+    assert run("sample-grasps", "demo:box", "--grasps", "10", "--out", str(out)).returncode == 0
+    r = run("label-grasps", str(out), "--device", "cuda:7")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--device cuda:7" in r.stderr
+    assert "grasp files failed" not in r.stderr

@@ -132,3 +132,8 @@ def test_point_cloud_files_and_scene_record(scene, tmp_path):
     with pytest.raises(ValueError, match=".xyz"):
         write_point_cloud(tmp_path / "cloud.xyz", obs.points_world)
     assert sorted(x.name for x in tmp_path.iterdir()) == ["cloud.pcd", "cloud.ply"]
+    import os
+
+    umask = os.umask(0)
+    os.umask(umask)
+    assert (tmp_path / "cloud.ply").stat().st_mode & 0o777 == 0o666 & ~umask  # the umask's mode, not 0600
