@@ -32,13 +32,33 @@ class Executor(Protocol):
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "LP_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 
 
-def _one_thread_per_worker() -> None:
+def _one_thread_per_worker(parent: int) -> None:
     """Worker initializer: each worker keeps to one thread (BLAS, OpenMP, Mesa's llvmpipe), one core each,
-    so that workers do not oversubscribe the cores."""
+    so that workers do not oversubscribe the cores; and it ends when the run's main process does (a watchdog
+    thread, however the parent ended, SIGKILL included)."""
     import os
 
     for var in _THREAD_VARS:
         os.environ.setdefault(var, "1")
+    _watch_parent(parent)  # the parent's pid, from the parent: it may already be gone by now
+
+
+def _watch_parent(parent: int, period: float = 0.5) -> None:
+    """Exit this process soon after ``parent`` is gone (it is re-parented then): a daemon thread polls."""
+    import os
+    import threading
+    import time
+
+    if os.getppid() != parent:
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(period)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="scenegen-parent-watch", daemon=True).start()
 
 
 class LocalExecutor:
@@ -54,7 +74,8 @@ class LocalExecutor:
         for v in _THREAD_VARS:
             os.environ.setdefault(v, "1")
         self._pool = ProcessPoolExecutor(
-            max_workers=workers, mp_context=get_context("spawn"), initializer=_one_thread_per_worker
+            max_workers=workers, mp_context=get_context("spawn"), initializer=_one_thread_per_worker,
+            initargs=(os.getpid(),)
         )
 
     def map_unordered(self, fn, items):

@@ -275,3 +275,48 @@ def test_seed_plan_names_every_stream_and_old_datasets_are_not_resumed(tmp_path)
     finally:
         ex.close()
     assert Dataset(out).manifest["format_version"] == 1  # still readable
+
+
+def _children(pid: int) -> list[int]:
+    """The pids whose parent is ``pid`` (Linux /proc)."""
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    if int(f.read().rsplit(")", 1)[1].split()[1]) == pid:
+                        out.append(int(d))
+            except (OSError, ValueError, IndexError):
+                pass
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_workers_end_when_the_main_process_is_killed(tmp_path):
+    out = tmp_path / "orphans"
+    args = [sys.executable, "-m", "scenegen.cli", "make-dataset", "--out", str(out), "--scenes", "50", "--views", "0",
+            "--grasps", "300", "--objects", "demo:mug", "demo:box", "--num-objects", "2", "3", "--workers", "2"]
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        t0 = time.time()
+        workers: list[int] = []
+        while time.time() - t0 < 120 and len(workers) < 2:  # wait for the pool's workers (not a fixed delay)
+            workers = [c for c in _children(proc.pid) if "spawn_main" in open(f"/proc/{c}/cmdline").read().replace("\0", " ")]
+            time.sleep(0.1)
+        assert len(workers) == 2, "the run never started its 2 workers"
+        proc.kill()  # SIGKILL: no handler, no clean-up in the main process
+        proc.wait()
+        t0 = time.time()
+        while time.time() - t0 < 30 and any(_alive(w) for w in workers):
+            time.sleep(0.1)
+        assert not any(_alive(w) for w in workers), "workers outlived their run"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
