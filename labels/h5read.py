@@ -13,9 +13,12 @@ __all__ = ["open_h5"]
 def open_h5(path: str | os.PathLike[str], error: type[Exception]) -> h5py.File:
     """``h5py.File(path, "r")``, or ``error("<path>: ...")`` if the file is missing or not HDF5
     (corrupt, truncated, another format)."""
+    from labels.pathcheck import not_a_file
+
     path = Path(path)
-    if not path.is_file():
-        raise error(f"{path}: no such file")
+    problem = not_a_file(path)
+    if problem:
+        raise error(problem)
     try:
         return h5py.File(path, "r")
     except OSError as e:

@@ -376,9 +376,12 @@ def load_mesh(path: str | os.PathLike[str], *, keep_largest: bool = False, repai
     Raises:
         MeshError: missing or unreadable file, unknown format, or a failed check (see :func:`check_mesh`).
     """
+    from labels.pathcheck import not_a_file
+
     path = Path(path)
-    if not path.is_file():
-        raise MeshError(f"{path}: no such file")
+    problem = not_a_file(path)
+    if problem:
+        raise MeshError(problem)
     if path.suffix.lower() not in MESH_SUFFIXES:
         raise MeshError(f"{path}: unsupported mesh format {path.suffix!r} (use one of {', '.join(MESH_SUFFIXES)})")
     try:

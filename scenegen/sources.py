@@ -145,14 +145,16 @@ def expand_sources(items: list[str] | None, default: tuple[str, ...], suffixes: 
         if it.startswith("demo:"):
             out.append(it)
         elif p.is_dir():
-            found = sorted(str(f) for f in p.rglob("*") if f.suffix.lower() in suffixes)
+            found = sorted(str(f) for f in p.rglob("*") if f.suffix.lower() in suffixes and f.is_file())
             if not found:
-                raise UsageError(f"{p}: no mesh or .h5 files in this folder")
+                raise UsageError(f"{p}: no {' or '.join(suffixes)} files in this folder")
             out.extend(found)
         elif p.is_file():
             out.append(str(p))
         else:
-            raise UsageError(f"{p}: no such file or folder")
+            from labels.pathcheck import not_a_file
+
+            raise UsageError((not_a_file(p) or f"{p}: cannot be read").replace(": no such file", ": no such file or folder"))
     return tuple(out)
 
 

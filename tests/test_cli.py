@@ -332,3 +332,22 @@ def test_a_bad_device_is_refused_before_any_work(tmp_path):
     r = run("label-grasps", str(out), "--device", "cuda:7")
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--device cuda:7" in r.stderr
     assert "grasp files failed" not in r.stderr
+
+
+def test_folders_links_and_missing_files_are_told_apart(tmp_path):
+    (tmp_path / "x.obj").mkdir()  # a folder named like a mesh
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "loop1").symlink_to(tmp_path / "loop2")
+    (tmp_path / "loop2").symlink_to(tmp_path / "loop1")
+    cases = [
+        (["sample-grasps", str(tmp_path / "x.obj"), "--out", str(tmp_path / "o.h5")], "is a folder, not a file"),
+        (["sample-grasps", str(tmp_path / "loop1"), "--out", str(tmp_path / "o.h5")], "symbolic link that leads nowhere"),
+        (["sample-grasps", str(tmp_path / "nothing.obj"), "--out", str(tmp_path / "o.h5")], "no such file"),
+        (["label-grasps", str(tmp_path / "empty")], "no .h5 files in this folder"),
+        (["view", str(tmp_path / "empty"), "--export", str(tmp_path / "p.html")], "is a folder, not a file; give a scene .h5"),
+    ]
+    for args, words in cases:
+        r = run(*args)
+        assert r.returncode == 2 and words in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
+        assert r.stderr.count("\n") == 1, r.stderr  # one line
+    assert not (tmp_path / "o.h5").exists() and not (tmp_path / "p.html").exists()

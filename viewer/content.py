@@ -126,9 +126,12 @@ def content_from_path(path: str | os.PathLike[str], *, mesh_root: str | None = N
     """
     from labels.h5read import open_h5
 
+    from labels.pathcheck import not_a_file
+
     path = Path(path)
-    if not path.is_file():
-        raise ViewerError(f"{path}: no such file")
+    problem = not_a_file(path, folder_hint="give a scene .h5 (a dataset's scenes are scenes/*.h5), a grasp .h5 or a mesh")
+    if problem:
+        raise ViewerError(problem)
     if path.suffix.lower() == ".h5":
         with open_h5(path, ViewerError) as f:
             is_scene = f.attrs.get("format") == "scenegen-scene"
