@@ -47,7 +47,9 @@ def _read_manifest(out: Path) -> dict | None:
     if not path.exists():
         return None
     try:
-        manifest = json.loads(path.read_text())
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise DatasetError(f"{path}: unreadable manifest (not UTF-8 text: a damaged or foreign file)") from None
     except (OSError, json.JSONDecodeError) as e:
         raise DatasetError(f"{path}: unreadable manifest ({e})") from None
     if not isinstance(manifest, dict) or not isinstance(manifest.get("done"), dict):

@@ -67,7 +67,9 @@ def load_asset(
     else:
         mesh = load_mesh(path, keep_largest=keep_largest, repair=repair)
     if file_scale is not None and scale is None and size is None and not random_size:
-        factor = file_scale
+        if not (np.isfinite(file_scale) and file_scale > 0):
+            raise MeshError(f"{path}: object/scale is {file_scale!r}; a grasp file's scale must be a positive number")
+        factor = choose_scale(mesh, scale=file_scale, where=f"{path}: object/scale")
     else:
         factor = choose_scale(mesh, scale=scale, size=size, random_size=random_size, rng=rng, where=str(path))
         if grasps is not None and file_scale is not None:

@@ -351,3 +351,25 @@ def test_folders_links_and_missing_files_are_told_apart(tmp_path):
         assert r.returncode == 2 and words in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
         assert r.stderr.count("\n") == 1, r.stderr  # one line
     assert not (tmp_path / "o.h5").exists() and not (tmp_path / "p.html").exists()
+
+
+def test_a_zero_scale_grasp_file_and_a_binary_manifest_are_one_line_errors(tmp_path, mug_h5):
+    import shutil
+
+    bad = tmp_path / "grasps" / "Mug_zero_0.h5"
+    bad.parent.mkdir()
+    shutil.copy(mug_h5, bad)
+    with h5py.File(bad, "r+") as f:
+        del f["object/scale"]
+        f["object/scale"] = 0.0
+    root = str(mug_h5.parents[1])
+    for args in (["make-scene", "--objects", str(bad), "--mesh-root", root, "--out", str(tmp_path / "s.h5")],
+                 ["label-grasps", str(bad), "--mesh-root", root]):
+        r = run(*args)
+        assert r.returncode == 2 and "object/scale is 0.0" in r.stderr and r.stderr.count("\n") == 1, r.stderr
+    ds = tmp_path / "ds"
+    ds.mkdir()
+    (ds / "manifest.json").write_bytes(bytes(range(256)) * 2)
+    for args in (["stats", str(ds)], ["export", str(ds), "--format", "contact-graspnet", "--out", str(tmp_path / "cgn")]):
+        r = run(*args)
+        assert r.returncode == 2 and "not UTF-8 text" in r.stderr and "Traceback" not in r.stderr, r.stderr
