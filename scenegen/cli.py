@@ -240,11 +240,34 @@ def _refuse_overwriting_inputs(outputs: dict[str, str | None], inputs: list[str]
             raise UsageError(f"{flag} {out}: is one of the inputs ({ins[Path(out).resolve()]}); writing it would destroy it")
 
 
+def _check_output(flag: str, path: str | None, *, folder: bool = False) -> None:
+    """Refuse, before any work, an output that cannot be written: its nearest existing folder is not
+    writable, or a folder output is an existing file (or a file output an existing folder)."""
+    if not path:
+        return
+    p = Path(path)
+    if folder and p.exists() and not p.is_dir():
+        raise UsageError(f"{flag} {path}: is a file, not a folder")
+    if not folder and p.is_dir():
+        raise UsageError(f"{flag} {path}: is a folder, not a file")
+    parent = p if folder else p.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise UsageError(f"{flag} {path}: {parent} is a file, not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise UsageError(f"{flag} {path}: the folder {parent} is not writable")
+
+
 def _make_scene(args) -> int:
     from scenegen.pipeline import DEMO_SOURCES, SceneRequest, build_scene
     from scenegen.scene_io import export_scene_mesh, save_scene
 
     _refuse_overwriting_inputs({"--out": args.out, "--export": args.export}, [args.support, *(args.objects or [])])
+    _check_output("--out", args.out)
+    _check_output("--export", args.export)
+    if args.views:
+        _check_output("--views-out", args.views_out or str(Path(args.out).with_suffix("")) + "_views", folder=True)
     if args.out and not args.out.endswith(".h5"):
         raise UsageError(f"--out {args.out}: the scene file must end in .h5")
     if args.export and Path(args.export).suffix.lower() not in (".glb", ".obj"):
@@ -408,6 +431,7 @@ def _render(scene, out_dir: str, views: int, *, seed: int, rgb: bool, ply: bool 
 def _render_scene(args) -> int:
     from scenegen.scene_io import load_scene
 
+    _check_output("--out", args.out, folder=True)
     scene = load_scene(args.scene)
     _render(scene, args.out, args.views, seed=args.seed, rgb=args.rgb, ply=args.ply)
     return 0
@@ -470,6 +494,7 @@ def _calibrate(args) -> int:
 
     if args.sim:
         _check_device_flag(args.device)
+    _check_output("--out", args.out)
     t0 = time.perf_counter()
     model, ref = calibrate(args.references, out=args.out, mesh_root=args.mesh_root, source=args.source, num=args.num,
                            seed=args.seed, with_sim=args.sim, trials=args.trials, device=args.device)
@@ -579,6 +604,7 @@ def _sample_grasps(args) -> int:
     from labels import panda, write_grasp_file
 
     _refuse_overwriting_inputs({"--out": args.out}, [args.mesh])
+    _check_output("--out", args.out)
     if args.label:
         _check_device_flag(args.device)
     t0 = time.perf_counter()

@@ -92,16 +92,19 @@ def sample_object_grasps(
     from labels import MeshCollider
 
     collider = MeshCollider([asset.work_mesh], [np.eye(4)], bvhs=[asset.bvh])
-    result = sample_antipodal(
-        asset.work_mesh,
-        gripper or panda(),
-        rng=rng,
-        num=num,
-        friction=asset.friction,
-        collider=collider,
-        progress=progress,
-        allow_fewer=allow_fewer,
-    )
+    try:
+        result = sample_antipodal(
+            asset.work_mesh,
+            gripper or panda(),
+            rng=rng,
+            num=num,
+            friction=asset.friction,
+            collider=collider,
+            progress=progress,
+            allow_fewer=allow_fewer,
+        )
+    except GraspSamplingError as e:  # name the object: the sampler sees only a mesh
+        raise GraspSamplingError(f"{asset.source}: {e}") from None
     log.info("%s: %d grasps, rejection ratio %.3f", asset.name, len(result.grasps), result.rejection_ratio)
     return result.grasps
 

@@ -373,3 +373,24 @@ def test_a_zero_scale_grasp_file_and_a_binary_manifest_are_one_line_errors(tmp_p
     for args in (["stats", str(ds)], ["export", str(ds), "--format", "contact-graspnet", "--out", str(tmp_path / "cgn")]):
         r = run(*args)
         assert r.returncode == 2 and "not UTF-8 text" in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_outputs_that_cannot_be_written_are_refused_before_any_work(tmp_path):
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    cases = [
+        (["make-scene", "--views", "1", "--views-out", str(afile), "--out", str(tmp_path / "s.h5")], "is a file, not a folder"),
+        (["make-scene", "--out", str(tmp_path / "s.h5"), "--export", str(afile / "s.glb")], "is a file, not a folder"),
+        (["sample-grasps", "demo:box", "--out", str(tmp_path)], "is a folder, not a file"),
+        (["render", str(tmp_path / "s.h5"), "--out", str(afile)], "is a file, not a folder"),
+    ]
+    import os
+
+    if os.geteuid() != 0:  # root writes into a read-only folder anyway
+        ro = tmp_path / "ro"
+        ro.mkdir(mode=0o555)
+        cases.append((["make-scene", "--out", str(tmp_path / "s.h5"), "--export", str(ro / "s.glb")], "is not writable"))
+    for args, words in cases:
+        r = run(*args)
+        assert r.returncode == 2 and words in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
+        assert not (tmp_path / "s.h5").exists(), args  # nothing left behind
