@@ -80,6 +80,20 @@ def export_contact_graspnet(
 
     ds = Dataset(dataset_dir)
     out = Path(out)
+    created = not out.exists()  # a refused or failed export removes what it made
+    try:
+        return _export(ds, out, gripper)
+    except BaseException:
+        import shutil
+
+        if created:
+            shutil.rmtree(out, ignore_errors=True)
+        else:
+            shutil.rmtree(out / ".tmp", ignore_errors=True)
+        raise
+
+
+def _export(ds, out: Path, gripper: Gripper) -> list[Path]:
     (out / "meshes").mkdir(parents=True, exist_ok=True)
     written = []
     tmp_dir = out / ".tmp"

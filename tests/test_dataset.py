@@ -320,3 +320,15 @@ def test_workers_end_when_the_main_process_is_killed(tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def test_a_refused_contact_graspnet_export_leaves_nothing(reference, tmp_path):
+    r = subprocess.run([sys.executable, "-m", "scenegen.cli", "export", str(reference), "--format", "contact-graspnet",
+                        "--out", str(tmp_path / "cgn")], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "demo:cgn_table" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "cgn").exists()  # no meshes/, no .tmp/
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "keep.txt").write_text("a user's file")
+    r = subprocess.run([sys.executable, "-m", "scenegen.cli", "export", str(reference), "--format", "contact-graspnet",
+                        "--out", str(tmp_path / "mine")], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and (tmp_path / "mine" / "keep.txt").exists() and not (tmp_path / "mine" / ".tmp").exists()
