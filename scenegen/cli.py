@@ -342,6 +342,7 @@ def _make_dataset(args) -> int:
         object_options=dataclasses.asdict(_object_options(args)),
     )
     t0 = time.perf_counter()
+    created = not Path(args.out).exists()
     executor = make_executor(args.backend, workers=args.workers, scheduler=args.scheduler)
     try:
         with tqdm(total=args.scenes, desc="scenes", unit="scene", disable=None) as bar:
@@ -353,10 +354,19 @@ def _make_dataset(args) -> int:
     finally:
         executor.close()
     dt = time.perf_counter() - t0
+    if not manifest["done"] and manifest["failed"]:
+        # every scene failed: bad input (a garbage support or object), not a dataset; a folder this run made
+        # is removed, so nothing is left behind
+        first = sorted(manifest["failed"].items())[0]
+        if created:
+            import shutil
+
+            shutil.rmtree(args.out, ignore_errors=True)
+        raise UsageError(f"every one of the {len(manifest['failed'])} scenes failed; the first, {first[0]}: {first[1]}")
     print(f"dataset {args.out}: {len(manifest['done'])} scenes done, {len(manifest['failed'])} failed, in {dt:.1f} s ({args.backend}, {args.workers} workers)")
     for name, err in sorted(manifest["failed"].items()):
         print(f"  failed scene {name}: {err}")
-    return 0 if manifest["done"] else 1
+    return 0
 
 
 def _export(args) -> int:

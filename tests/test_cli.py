@@ -394,3 +394,12 @@ def test_outputs_that_cannot_be_written_are_refused_before_any_work(tmp_path):
         r = run(*args)
         assert r.returncode == 2 and words in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
         assert not (tmp_path / "s.h5").exists(), args  # nothing left behind
+
+
+def test_a_dataset_whose_every_scene_fails_is_an_error_and_leaves_nothing(tmp_path):
+    garbage = tmp_path / "garbage.obj"
+    garbage.write_bytes(bytes(range(256)))
+    out = tmp_path / "ds"
+    r = run("make-dataset", "--out", str(out), "--scenes", "2", "--views", "0", "--support", str(garbage), "--workers", "1")
+    assert r.returncode == 2 and "every one of the 2 scenes failed" in r.stderr and "garbage.obj" in r.stderr
+    assert "Traceback" not in r.stderr and not out.exists()  # no manifest, no lock
