@@ -125,10 +125,18 @@ def _side(t: np.ndarray, normal_x: np.ndarray, normals_g: np.ndarray, grid: np.n
         "_n": np.where(any_hit[:, None], normals_g[rows, k], 0.0),
         "_n3": (p3[:, :, None] * normals_g).sum(axis=1) / n3[:, None],
         "slope_z": _slope(tt, k, gap),
-        **{f"row{r}": np.where(np.isfinite(tt.reshape(len(tt), PAD_RAYS[0], PAD_RAYS[1]).min(axis=2)[:, r]), tt.reshape(len(tt), PAD_RAYS[0], PAD_RAYS[1]).min(axis=2)[:, r] - gap, 0.02) for r in range(PAD_RAYS[0])},
+        **_rows(tt, gap),
         "_c1": np.column_stack([(p1 * y).sum(axis=1), (p1 * z).sum(axis=1)]) / np.maximum(p1.sum(axis=1), 1)[:, None],
         "_any": any_hit,
     }
+
+
+def _rows(tt: np.ndarray, gap: np.ndarray) -> dict[str, np.ndarray]:
+    """The gap profile along the finger: per ray row, its nearest hit beyond the pad's nearest (m); 2 cm
+    where the row meets nothing."""
+    row_min = tt.reshape(len(tt), PAD_RAYS[0], PAD_RAYS[1]).min(axis=2)
+    rel = np.where(np.isfinite(row_min), row_min - gap[:, None], 0.02)
+    return {f"row{r}": rel[:, r] for r in range(PAD_RAYS[0])}
 
 
 def _slope(tt: np.ndarray, k: np.ndarray, gap: np.ndarray) -> np.ndarray:
@@ -189,7 +197,7 @@ def _batch(mesh, T, gripper, mass, com, inertia, caster) -> np.ndarray:
     sides = {}
     for sign in (1.0, -1.0):
         local = np.column_stack([np.full(nr, sign * a / 2), grid])  # (R, 3) on the pad face
-        origins = np.einsum("nij,rj->nri", R, local) + p[:, None, :]
+        origins = np.matmul(R, local.T).transpose(0, 2, 1) + p[:, None, :]  # (N, R, 3), object frame
         direction = -sign * R[:, :, 0]  # towards the other finger, (N, 3)
         dirs = np.broadcast_to(direction[:, None, :], origins.shape)
         t, normals = caster.cast_normals(origins.reshape(-1, 3), dirs.reshape(-1, 3))
@@ -197,7 +205,7 @@ def _batch(mesh, T, gripper, mass, com, inertia, caster) -> np.ndarray:
         t = np.where(t <= a, t, np.inf)
         normals = normals.reshape(n, nr, 3)
         cos = -(normals * direction[:, None, :]).sum(axis=2)
-        normals_g = np.einsum("nji,nrj->nri", R, normals)  # gripper frame
+        normals_g = np.matmul(normals, R)  # gripper frame: n_g[r, i] = sum_j R[j, i] n[r, j]
         sides[sign] = _side(t, cos, normals_g, grid, a, tip)
     plus_near = sides[1.0]["gap"] <= sides[-1.0]["gap"]
 
@@ -208,7 +216,7 @@ def _batch(mesh, T, gripper, mass, com, inertia, caster) -> np.ndarray:
         return np.where(m, a_, b_)
 
     c = np.einsum("nji,nj->ni", R, com[None, :] - p)  # centre of mass, gripper frame (N, 3)
-    I_g = np.einsum("nji,jk,nkl->nil", R, inertia, R)  # R^T I R, gripper frame (N, 3, 3)
+    I_g = np.matmul(np.matmul(R.transpose(0, 2, 1), inertia), R)  # R^T I R, gripper frame (N, 3, 3)
     for side in sides.values():
         side["normal_z"] = side["_n"][:, 2]
         side["normal_y"] = np.abs(side["_n"][:, 1])
@@ -217,7 +225,7 @@ def _batch(mesh, T, gripper, mass, com, inertia, caster) -> np.ndarray:
         # the push about the axis perpendicular to x and to the offset: inertia about that axis
         u = np.column_stack([np.zeros(n), -d[:, 1], d[:, 0]])
         u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12)
-        I_u = np.einsum("ni,nij,nj->n", u, I_g, u)
+        I_u = (np.matmul(I_g, u[:, :, None])[:, :, 0] * u).sum(axis=1)
         side["push_arm_ratio"] = side["push_arm"] / np.sqrt(np.maximum(I_u, 1e-18) / max(mass, 1e-12))
     cols: dict[str, np.ndarray] = {}
     for role in ("near", "far"):
@@ -240,7 +248,7 @@ def _batch(mesh, T, gripper, mass, com, inertia, caster) -> np.ndarray:
     length = tip - z0
     px, py = np.meshgrid(np.linspace(-a / 2 + 5e-3, a / 2 - 5e-3, 3), np.linspace(-gripper.finger_size[1] / 2 + 1e-3, gripper.finger_size[1] / 2 - 1e-3, 3))
     local = np.column_stack([px.ravel(), py.ravel(), np.full(px.size, z0)])
-    origins = np.einsum("nij,rj->nri", R, local) + p[:, None, :]
+    origins = np.matmul(R, local.T).transpose(0, 2, 1) + p[:, None, :]
     dirs = np.broadcast_to(R[:, :, 2][:, None, :], origins.shape)
     t, _ = caster.cast_normals(origins.reshape(-1, 3), dirs.reshape(-1, 3))
     t = t.reshape(n, -1)
