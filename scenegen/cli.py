@@ -407,8 +407,7 @@ def _serve(path: str, *, host: str, port: int, max_grasps: int, mesh_root: str |
 
     content = content_from_path(path, mesh_root=mesh_root)
     v = Viewer(content, ViewerOptions(host=host, port=port, max_grasps=max_grasps))
-    print(f"viewer of {path} at {v.url} (Ctrl-C stops it)", flush=True)
-    v.serve_forever()
+    v.serve_forever(on_ready=lambda: print(f"viewer of {path} at {v.url} (Ctrl-C stops it)", flush=True))
 
 
 def _view(args) -> int:

@@ -137,7 +137,8 @@ def test_view_command_serves_and_stops_on_ctrl_c(scene_path):
         html = urllib.request.urlopen(f"http://127.0.0.1:{port}", timeout=10).read()
         assert b"<html" in html.lower()
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=20) == 0
+        rc = proc.wait(timeout=30)
+        assert rc == 0, (rc, proc.stdout.read())
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -5,6 +5,8 @@ Grasps are drawn as one batched mesh node per (object, label) group, never one n
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import logging
 import threading
 import time
@@ -214,9 +216,16 @@ class Viewer:
         lines = [f"**{grp.object_name}** grasp {i}: {grp.labels[i]}"] + [f"- {n}: {v:.4g}" for n, v in metrics.items()]
         self.info.content = "\n".join(lines)
 
-    def serve_forever(self) -> None:
-        """Block until Ctrl-C, then stop the server."""
+    def serve_forever(self, *, on_ready: Callable[[], None] | None = None) -> None:
+        """Block until Ctrl-C, then stop the server.
+
+        Args:
+            on_ready: called first, inside the Ctrl-C handling (e.g. to print the address), so that an
+                interrupt that follows it always stops the server cleanly.
+        """
         try:
+            if on_ready is not None:
+                on_ready()
             while True:
                 time.sleep(1.0)
         except KeyboardInterrupt:
