@@ -1,0 +1,58 @@
+"""The on-disk cache of derived arrays: hits, rebuilds of damaged files, off switch, and the real users
+(the hand pieces' tables, stable poses) giving the same answers from a cold and a warm cache."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from labels.diskcache import cached_arrays
+
+
+def test_a_second_call_reads_the_cache_and_damage_is_rebuilt(tmp_path, monkeypatch):
+    monkeypatch.setenv("SCENEGEN_CACHE_DIR", str(tmp_path))
+    calls = []
+
+    def build():
+        calls.append(1)
+        return {"a": np.arange(5.0), "b": np.eye(3, dtype=np.int16)}
+
+    first = cached_arrays("test", 1, [np.ones(3), 0.5], build)
+    second = cached_arrays("test", 1, [np.ones(3), 0.5], build)
+    assert len(calls) == 1 and all(np.array_equal(first[k], second[k]) and first[k].dtype == second[k].dtype for k in first)
+    cached_arrays("test", 1, [np.ones(3), 0.25], build)  # other inputs: another entry
+    cached_arrays("test", 2, [np.ones(3), 0.5], build)  # another version: another entry
+    assert len(calls) == 3
+    for f in (tmp_path / "test").iterdir():
+        f.write_bytes(b"damaged")
+    again = cached_arrays("test", 1, [np.ones(3), 0.5], build)
+    assert len(calls) == 4 and np.array_equal(again["a"], first["a"])
+
+
+def test_off_and_an_unwritable_folder_only_cost_the_rebuild(tmp_path, monkeypatch):
+    monkeypatch.setenv("SCENEGEN_CACHE_DIR", "off")
+    n = []
+    for _ in range(2):
+        cached_arrays("test", 1, [1.0], lambda: n.append(1) or {"x": np.zeros(1)})
+    assert len(n) == 2 and not any(tmp_path.iterdir())
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    monkeypatch.setenv("SCENEGEN_CACHE_DIR", str(blocker))  # writing under a file fails
+    assert cached_arrays("test", 1, [1.0], lambda: {"x": np.ones(2)})["x"].tolist() == [1.0, 1.0]
+
+
+def test_hand_tables_and_stable_poses_are_the_same_cold_and_warm(tmp_path, monkeypatch):
+    from labels import panda
+    from labels.collide import _face_planes, _piece_tables
+    from scenegen import demo_asset
+
+    monkeypatch.setenv("SCENEGEN_CACHE_DIR", str(tmp_path))
+    piece = panda().collision_pieces()[0]
+    planes = _face_planes(piece)
+    cold = _piece_tables(piece, planes, piece.bounds[0], piece.bounds[1])
+    warm = _piece_tables(piece, planes, piece.bounds[0], piece.bounds[1])
+    assert cold.keys() == warm.keys() and all(np.array_equal(cold[k], warm[k]) for k in cold)
+    assert (cold["grid"] == -1).any() and (cold["grid"] >= 0).any()  # inside and outside cells
+    T1, p1 = demo_asset("mug").stable_poses
+    T2, p2 = demo_asset("mug").stable_poses  # a new asset: from the cache
+    assert np.array_equal(T1, T2) and np.array_equal(p1, p2) and abs(p1.sum() - 1) < 1e-9
+    assert len(list((tmp_path / "stable_poses").iterdir())) == 1
