@@ -29,6 +29,16 @@ class Executor(Protocol):
     def close(self) -> None: ...
 
 
+def data_errors() -> tuple[type[BaseException], ...]:
+    """The errors a task reports as a failed item (bad input: a mesh, a grasp file, an unplaceable object, a
+    file system problem); anything else is a bug and ends the run with its traceback."""
+    from labels import GraspFileError, GraspSamplingError
+    from scenegen.errors import ScenegenError
+    from sim.calibration import CalibrationError
+
+    return (ScenegenError, GraspFileError, GraspSamplingError, CalibrationError, OSError)
+
+
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "LP_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 
 
@@ -79,12 +89,13 @@ class LocalExecutor:
         )
 
     def map_unordered(self, fn, items):
+        expected = data_errors()
         futures = {self._pool.submit(fn, item): item for item in items}
         for f in as_completed(futures):
             item = futures[f]
             try:
                 yield item, f.result(), None
-            except Exception as e:  # a failed task is reported; the others go on
+            except expected as e:  # a task that failed on its data is reported; the others go on
                 yield item, None, f"{e.__class__.__name__}: {e}"
 
     def close(self) -> None:
@@ -118,13 +129,14 @@ class DaskExecutor:
     def map_unordered(self, fn, items):
         from dask.distributed import as_completed as dask_completed
 
+        expected = data_errors()
         items = list(items)
         futures = {self.client.submit(fn, item, pure=False): item for item in items}
         for f in dask_completed(list(futures)):
             item = futures[f]
             try:
                 yield item, f.result(), None
-            except Exception as e:
+            except expected as e:  # as the local executor: data errors reported, bugs raised
                 yield item, None, f"{e.__class__.__name__}: {e}"
 
     def close(self) -> None:

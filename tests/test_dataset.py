@@ -332,3 +332,24 @@ def test_a_refused_contact_graspnet_export_leaves_nothing(reference, tmp_path):
     r = subprocess.run([sys.executable, "-m", "scenegen.cli", "export", str(reference), "--format", "contact-graspnet",
                         "--out", str(tmp_path / "mine")], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and (tmp_path / "mine" / "keep.txt").exists() and not (tmp_path / "mine" / ".tmp").exists()
+
+
+def _bug(item):
+    raise TypeError(f"a bug on {item}")
+
+
+def _bad_data(item):
+    from scenegen.errors import MeshError
+
+    raise MeshError(f"item {item}: a broken mesh")
+
+
+def test_a_bug_in_a_worker_is_raised_not_recorded_as_a_failed_item():
+    ex = LocalExecutor(1)
+    try:
+        out = list(ex.map_unordered(_bad_data, [1, 2]))
+        assert sorted(e for _, _, e in out) == ["MeshError: item 1: a broken mesh", "MeshError: item 2: a broken mesh"]
+        with pytest.raises(TypeError, match="a bug on"):
+            list(ex.map_unordered(_bug, [1]))
+    finally:
+        ex.close()
