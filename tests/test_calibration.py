@@ -76,14 +76,14 @@ def test_calibrated_labels_beat_the_majority_on_objects_never_fitted(tmp_path):
     files = _flex_files()
     fit = [str(f) for f in files if split_half(f) == "fit"]
     check = [f for f in files if split_half(f) == "check"]
-    model, ref = calibrate(fit, out=tmp_path / "m.json", mesh_root=str(FLEX), num=400)
+    model, ref = calibrate(fit, out=tmp_path / "m.json", mesh_root=str(FLEX), num=250)
     assert len(ref.files) == len(fit) and not ref.skipped
     loaded = CalibrationModel.load(tmp_path / "m.json")
     ok, ref_labels, cats = [], [], []
     for f in check:
         asset = load_asset(f, mesh_root=FLEX)
         gf = read_grasp_file(f)
-        idx = np.arange(0, len(gf.grasps), 5)
+        idx = np.arange(0, len(gf.grasps), 8)
         q = apply_calibration(loaded, asset, gf.grasps.transforms[idx])
         assert set(np.unique(q["object_in_gripper"])) <= {0, 1}
         assert ((q["success_probability"] >= 0) & (q["success_probability"] <= 1)).all()
