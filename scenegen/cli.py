@@ -525,6 +525,7 @@ def _label(jobs: list[_LabelJob], *, device: str, workers=None, chunk: int | Non
 
     from labels import update_qualities
     from sim import QUALITY_KEYS, SOURCE, ShakeConfig, agreement, shake
+    from sim.calibration import SOURCE as CALIBRATED
 
     config = ShakeConfig() if trials is None else ShakeConfig(trials=trials)
     chunk = chunk or (512 if device == "cpu" else 4096)
@@ -535,7 +536,8 @@ def _label(jobs: list[_LabelJob], *, device: str, workers=None, chunk: int | Non
             q = g.qualities[SOURCE]
             if len(j.todo) == 0:
                 bar.write(f"{j.path}: all {len(g)} grasps already labelled (use --relabel)")
-                continue
+                if calibration is None:
+                    continue  # with a calibration, the labelled file still gets its calibrated labels
             t0 = time.perf_counter()
             try:
                 for s in range(0, len(j.todo), chunk):
@@ -552,7 +554,6 @@ def _label(jobs: list[_LabelJob], *, device: str, workers=None, chunk: int | Non
                 continue
             if calibration is not None:
                 from scenegen.calibrate import apply_calibration
-                from sim.calibration import SOURCE as CALIBRATED
 
                 cq = apply_calibration(calibration, j.asset, g.transforms, sim_qualities=q)
                 g.qualities[CALIBRATED] = cq
@@ -565,10 +566,10 @@ def _label(jobs: list[_LabelJob], *, device: str, workers=None, chunk: int | Non
                     a = agreement(q["object_in_gripper"], metrics["object_in_gripper"])
                     text += f"; against {other!r} (success = positive) on {a.summary()}"
             if calibration is not None:
-                cal = g.qualities["calibrated"]["object_in_gripper"]
+                cal = g.qualities[CALIBRATED]["object_in_gripper"]
                 text += f"; calibrated: {np.mean(cal):.3f} succeed"
                 for other, metrics in g.qualities.items():
-                    if other not in (SOURCE, "calibrated") and "object_in_gripper" in metrics:
+                    if other not in (SOURCE, CALIBRATED) and "object_in_gripper" in metrics:
                         text += f", against {other!r} on {agreement(cal, metrics['object_in_gripper']).summary()}"
             bar.write(text)
     if failed:

@@ -131,8 +131,8 @@ class CalibrationModel:
         return np.asarray(self._booster().predict(x, num_threads=_threads()), dtype=np.float64)
 
     def to_json(self) -> dict:
-        d = {k: v for k, v in dataclasses.asdict(self).items()}
-        return {"format": FORMAT, "format_version": FORMAT_VERSION, **d, "features": list(self.features), "sim_inputs": list(self.sim_inputs)}
+        return {"format": FORMAT, "format_version": FORMAT_VERSION, **dataclasses.asdict(self),
+                "features": list(self.features), "sim_inputs": list(self.sim_inputs)}
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write the model as JSON, atomically."""
@@ -191,8 +191,8 @@ class CalibrationModel:
 def _threads() -> int:
     """LightGBM threads: OMP_NUM_THREADS where set (scenegen's worker processes set 1), else every core."""
     try:
-        return max(1, int(os.environ.get("OMP_NUM_THREADS", "0"))) if os.environ.get("OMP_NUM_THREADS") else (os.cpu_count() or 1)
-    except ValueError:
+        return max(1, int(os.environ["OMP_NUM_THREADS"]))
+    except (KeyError, ValueError):
         return os.cpu_count() or 1
 
 

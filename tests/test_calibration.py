@@ -145,6 +145,12 @@ def test_calibrate_and_label_grasps_commands(tmp_path):
     assert cal["object_in_gripper"].shape == (16,) and cal["success_probability"].dtype == np.float64
     assert np.array_equal(cal["object_in_gripper"], (cal["success_probability"] >= 0.5).astype(np.int64))
     assert "calibrated:" in r.stdout
+    # an already labelled file still gets calibrated labels (no --relabel needed)
+    plain = tmp_path / "grasps" / "box2.h5"
+    assert run("sample-grasps", "demo:box", "--grasps", "16", "--out", str(plain), "--label").returncode == 0
+    r = run("label-grasps", str(plain), "--calibration", str(model))
+    assert r.returncode == 0 and "already labelled" in r.stdout, r.stderr
+    assert "calibrated" in read_grasp_file(plain).grasps.qualities
     # bad model files: one line, exit 2, the file named
     junk = tmp_path / "junk.json"
     junk.write_text("{}")
