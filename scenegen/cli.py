@@ -194,11 +194,15 @@ def _parser() -> argparse.ArgumentParser:
     st.add_argument("--plot", metavar="stats.png")
     st.add_argument("--json", metavar="stats.json", help="default: <DIR>/stats.json")
 
-    vw = sub.add_parser("view", parents=[verbose], help="open a scene .h5, a grasp .h5 or a mesh in the web viewer")
-    vw.add_argument("path")
+    vw = sub.add_parser("view", parents=[verbose], help="open a dataset, a scene .h5, a grasp .h5 or a mesh in the web viewer")
+    vw.add_argument("path", help="a dataset folder (a scene picker), a dataset's scene folder, a scene .h5, a grasp .h5 or a mesh")
     _add_server_options(vw)
-    vw.add_argument("--export", metavar="PAGE.html", help="write a self-contained HTML page instead of serving")
-    vw.add_argument("--max-grasps", type=_positive(int), default=200, help="grasps drawn per group at first")
+    vw.add_argument("--export", metavar="PAGE.html|DIR",
+                    help="write self-contained HTML instead of serving: one page, or for a dataset one page per scene "
+                    "into DIR (with --scene, that scene's page)")
+    vw.add_argument("--scene", metavar="NAME", help="a dataset's scene to open first (its NNNNNN name or number)")
+    vw.add_argument("--max-grasps", type=_positive(int), default=12, help="grasps drawn per object at first, spread over it (default 12)")
+    vw.add_argument("--collided", action="store_true", help="also draw the grasps that collide with the scene at first")
     vw.add_argument("--mesh-root", metavar="DIR", help="root that ACRONYM object/file paths are relative to")
 
     lg = sub.add_parser("label-grasps", parents=[verbose], help="label grasps of ACRONYM .h5 files with the Warp shake simulator")
@@ -304,7 +308,8 @@ def _make_scene(args) -> int:
         print(f"grasps: {n_grasps} in the scene, {n_free} collision-free")
     print(f"wrote {args.out}" + (f" and {args.export}" if args.export else "") + f" in {dt:.2f} s")
     if args.view:
-        _serve(args.out, host=args.host, port=args.port, max_grasps=200)
+        _view(argparse.Namespace(path=args.out, mesh_root=None, scene=None, collided=False, export=None,
+                                 max_grasps=12, host=args.host, port=args.port))
     return 0
 
 
@@ -402,23 +407,30 @@ def _stats(args) -> int:
     return 0
 
 
-def _serve(path: str, *, host: str, port: int, max_grasps: int, mesh_root: str | None = None) -> None:
-    from viewer import Viewer, ViewerOptions, content_from_path
-
-    content = content_from_path(path, mesh_root=mesh_root)
-    v = Viewer(content, ViewerOptions(host=host, port=port, max_grasps=max_grasps))
-    v.serve_forever(on_ready=lambda: print(f"viewer of {path} at {v.url} (Ctrl-C stops it)", flush=True))
-
-
 def _view(args) -> int:
-    if args.export:
-        from viewer import ViewerOptions, content_from_path, export_html
+    from viewer import ViewerOptions, catalog_from_path
+    from viewer.app import DEFAULT_LABELS
 
-        content = content_from_path(args.path, mesh_root=args.mesh_root)
-        export_html(content, args.export, options=ViewerOptions(max_grasps=args.max_grasps))
-        print(f"wrote {args.export}")
+    catalog = catalog_from_path(args.path, mesh_root=args.mesh_root)
+    start = catalog.index(args.scene) if args.scene is not None else 0
+    labels = DEFAULT_LABELS + (("collided",) if args.collided else ())
+    if args.export:
+        from viewer import export_html, export_pages
+
+        options = ViewerOptions(max_grasps=args.max_grasps, labels=labels)
+        if len(catalog.entries) > 1 and args.scene is None:
+            _check_output("--export", args.export, folder=True)
+            pages = export_pages(catalog, args.export, options=options)
+            print(f"wrote {len(pages)} pages to {args.export}")
+        else:
+            _check_output("--export", args.export)
+            export_html(catalog.load(start), args.export, options=options)
+            print(f"wrote {args.export}")
         return 0
-    _serve(args.path, host=args.host, port=args.port, max_grasps=args.max_grasps, mesh_root=args.mesh_root)
+    from viewer import Viewer
+
+    v = Viewer(catalog, ViewerOptions(host=args.host, port=args.port, max_grasps=args.max_grasps, labels=labels), start=start)
+    v.serve_forever(on_ready=lambda: print(f"viewer of {args.path} at {v.url} (Ctrl-C stops it)", flush=True))
     return 0
 
 

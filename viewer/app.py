@@ -1,4 +1,5 @@
-"""The viser web viewer: scene meshes, batched grasp markers by label, point clouds and camera frustums.
+"""The viser web viewer: scene meshes, batched grasp markers by label, a legend, point clouds and camera
+frustums; a scene picker for datasets.
 
 Grasps are drawn as one batched mesh node per (object, label) group, never one node per grasp.
 """
@@ -15,11 +16,16 @@ from pathlib import Path
 
 import numpy as np
 
-from viewer.content import LABEL_COLORS, LABELS, ViewContent
+from viewer.content import LABEL_COLORS, LABELS, GraspGroup, ViewCatalog, ViewContent
 
-__all__ = ["ViewerOptions", "Viewer", "export_html"]
+__all__ = ["ViewerOptions", "Viewer", "export_html", "export_pages", "spread_subset"]
 
 log = logging.getLogger(__name__)
+
+#: Labels drawn when a viewer opens: the collision-free grasps ("collided" is one click away).
+DEFAULT_LABELS = ("success", "failure", "unknown")
+#: The picker lists at most this many scenes of a dataset (``--scene`` opens any).
+MAX_PICKER = 2000
 
 
 @dataclass(frozen=True)
@@ -29,18 +35,23 @@ class ViewerOptions:
     Attributes:
         host: address to bind (127.0.0.1 by default: only this machine can connect).
         port: TCP port (0: a free one).
-        max_grasps: grasps drawn per group at first (the slider changes it).
-        environment_map: viser's HDRI lighting (off for software WebGL, where it is slow).
-        shadows: shadows of the default lights.
+        max_grasps: grasps drawn per object at first, spread over the object (the slider changes it).
+        labels: the label groups drawn at first (the checkboxes change them); "collided" is off by default.
+        environment_map: viser's HDRI lighting (off by default: software WebGL draws it slowly, and a page
+            opened from a file cannot fetch it).
+        shadows: shadows of the default lights (off by default, for the same reason).
         gripper: the gripper whose marker draws each grasp (default: the Panda).
+        marker_radius: radius of the marker's tubes (m): thin, so that the object stays visible through them.
     """
 
     host: str = "127.0.0.1"
     port: int = 8080
-    max_grasps: int = 200
-    environment_map: bool = True
-    shadows: bool = True
+    max_grasps: int = 12
+    labels: tuple[str, ...] = DEFAULT_LABELS
+    environment_map: bool = False
+    shadows: bool = False
     gripper: object = None
+    marker_radius: float = 0.0008
 
 
 def _wxyz(R: np.ndarray) -> np.ndarray:
@@ -50,54 +61,155 @@ def _wxyz(R: np.ndarray) -> np.ndarray:
     return q[..., [3, 0, 1, 2]]
 
 
+def spread_subset(points: np.ndarray, n: int) -> np.ndarray:
+    """Indices of ``n`` of ``points (M, D)`` spread over them: greedy farthest-point order from the point
+    nearest their mean (deterministic). All of them, in order, if ``n >= M``.
+
+    Written by hand (a dozen numpy lines): open3d's ``farthest_point_down_sample`` does the same on 3D clouds,
+    but importing open3d would add seconds to the viewer's start.
+    """
+    m = len(points)
+    if n >= m:
+        return np.arange(m)
+    if n <= 0:
+        return np.zeros(0, dtype=np.int64)
+    chosen = np.empty(n, dtype=np.int64)
+    chosen[0] = int(np.argmin(((points - points.mean(axis=0)) ** 2).sum(axis=1)))
+    d = ((points - points[chosen[0]]) ** 2).sum(axis=1)
+    for k in range(1, n):
+        chosen[k] = int(np.argmax(d))
+        d = np.minimum(d, ((points - points[chosen[k]]) ** 2).sum(axis=1))
+    return np.sort(chosen)
+
+
+def _grasp_points(T: np.ndarray) -> np.ndarray:
+    """``(N, 6)``: each grasp's centre between the fingertips and its approach axis (scaled by 5 cm), for
+    spreading the markers over positions and directions."""
+    return np.concatenate([T[:, :3, 3] + 0.1034 * T[:, :3, 2], 0.05 * T[:, :3, 2]], axis=1)
+
+
 @dataclass
 class _State:
     objects: dict[str, bool] = field(default_factory=dict)
-    labels: dict[str, bool] = field(default_factory=lambda: {k: True for k in LABELS})
-    max_grasps: int = 200
+    labels: dict[str, bool] = field(default_factory=lambda: {k: k in DEFAULT_LABELS for k in LABELS})
+    max_grasps: int = 12
     show_clouds: bool = True
     show_cameras: bool = True
 
 
+def frame_camera(content: ViewContent, fov: float, *, fill: float = 0.85, aspect: float = 4 / 3) -> tuple[np.ndarray, np.ndarray]:
+    """Camera position and look-at point (world, m) that frame the objects on the support (all meshes when
+    there is no support), seen from above and aside: the nearest camera on that line from which every vertex
+    lies within ``fill`` of the half-height and half-width of a view of vertical field of view ``fov`` (rad)
+    and width / height ``aspect`` or wider."""
+    placed = [m for m in content.meshes if not m.is_support] or content.meshes
+    pts = np.concatenate([np.asarray(m.mesh.vertices) @ m.T_world_object[:3, :3].T + m.T_world_object[:3, 3] for m in placed])
+    centre = (pts.min(axis=0) + pts.max(axis=0)) / 2
+    back = np.array([1.0, -1.0, 1.1]) / np.linalg.norm([1.0, -1.0, 1.1])  # from the objects towards the camera
+    right = np.cross(back, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, back)
+    rel = pts - centre
+    t = np.tan(fov / 2) * fill
+    # a vertex at depth (distance - rel.back) in front of the camera is in view if |rel.up| <= t * depth
+    need = rel @ back + np.maximum(np.abs(rel @ up) / t, np.abs(rel @ right) / (t * aspect))
+    distance = max(float(need.max()), 0.1)
+    return centre + distance * back, centre
+
+
 class Viewer:
-    """A viser server showing one :class:`ViewContent`.
+    """A viser server showing one :class:`ViewContent`, or a dataset's scenes with a picker.
 
     Args:
-        content: what to show.
+        source: what to show: one :class:`ViewContent`, or a :class:`ViewCatalog` (a dataset: a scene picker).
         options: host, port, rendering settings.
         server: an existing ``viser.ViserServer`` (for export), else one is started.
+        start: the catalog entry shown first.
     """
 
-    def __init__(self, content: ViewContent, options: ViewerOptions = ViewerOptions(), *, server=None) -> None:
+    def __init__(self, source: ViewContent | ViewCatalog, options: ViewerOptions = ViewerOptions(), *, server=None, start: int = 0) -> None:
         import viser
 
         from labels import panda
 
-        self.content = content
+        self.catalog = source if isinstance(source, ViewCatalog) else None
         self.options = options
         if server is None:
             _check_port_free(options.host, options.port)
         self.server = server or viser.ViserServer(host=options.host, port=options.port, verbose=False)
-        self.state = _State(objects={g.object_name: True for g in content.grasps}, max_grasps=options.max_grasps)
-        self._marker = (options.gripper or panda()).marker_mesh(radius=0.0015, sections=5)
+        self._marker = (options.gripper or panda()).marker_mesh(radius=options.marker_radius, sections=5)
+        self._lock = threading.RLock()
         self._grasp_nodes: dict[tuple[str, str], tuple[object, np.ndarray]] = {}
-        self._lock = threading.Lock()
+        self._scene_nodes: list = []
+        self._scene_gui: list = []
         self.last_click: dict | None = None
+        self.counts: dict[str, tuple[int, int]] = {}
         s = self.server.scene
         s.set_up_direction("+z")
         s.configure_environment_map("city" if options.environment_map else None)
         s.configure_default_lights(enabled=True, cast_shadow=options.shadows)
+        # a sky/ground fill, so that the sides away from the default lights keep their colour (no black faces)
+        s.add_light_hemisphere("/lights/fill", sky_color=(255, 255, 255), ground_color=(110, 105, 100), intensity=1.6)
+        g = self.server.gui
+        self.legend = g.add_html("", order=0)
+        self.title = g.add_markdown("", order=1)
+        self.picker = None
+        if self.catalog is not None and len(self.catalog.entries) > 1:
+            entries = self.catalog.entries
+            if len(entries) > MAX_PICKER:
+                log.info("%s: the picker lists the first %d of %d scenes (--scene opens any)", self.catalog.title, MAX_PICKER, len(entries))
+            listed = sorted(set(range(min(len(entries), MAX_PICKER))) | {start})
+            self._captions = {entries[k].caption: k for k in listed}
+            self.picker = g.add_dropdown("scene", options=list(self._captions), initial_value=entries[start].caption, order=2)
+
+            @self.picker.on_update
+            def _(_) -> None:
+                self.show(self._captions[self.picker.value])
+
+        self.info = g.add_markdown("Click a grasp to see its label and metrics.", order=100)
+        if self.catalog is not None:
+            self.show(start)
+        else:
+            self._show_content(source)
+
+    # ----- one scene -----
+
+    def show(self, k: int) -> None:
+        """Show catalog entry ``k`` (the picker calls this)."""
+        self._show_content(self.catalog.load(k), entry=self.catalog.entries[k])
+
+    def _show_content(self, content: ViewContent, entry=None) -> None:
+        with self._lock:
+            for h in self._scene_nodes + self._scene_gui:
+                h.remove()
+            for h, _ in self._grasp_nodes.values():
+                h.remove()
+            self._scene_nodes, self._scene_gui, self._grasp_nodes = [], [], {}
+            self.content = content
+            self.entry = entry
+            labels = {k: k in self.options.labels for k in LABELS}
+            self.state = _State(objects={grp.object_name: True for grp in content.grasps}, labels=labels, max_grasps=self.options.max_grasps)
+            self._add_meshes(content)
+            self._aim_camera(content)
+            self._build_scene_gui(content)
+            self.title.content = f"**{content.title}**"
+            self.info.content = "Click a grasp to see its label and metrics."
+            self.redraw()
+
+    def _add_meshes(self, content: ViewContent) -> None:
+        s = self.server.scene
         for m in content.meshes:
-            s.add_mesh_simple(
+            self._scene_nodes.append(s.add_mesh_simple(
                 f"/objects/{m.name}",
                 np.asarray(m.mesh.vertices, dtype=np.float32),
                 np.asarray(m.mesh.faces, dtype=np.uint32),
                 color=m.color,
                 wxyz=_wxyz(m.T_world_object[:3, :3]),
                 position=m.T_world_object[:3, 3],
-                cast_shadow=options.shadows,
-                receive_shadow=options.shadows,
-            )
+                side="double",
+                cast_shadow=self.options.shadows,
+                receive_shadow=self.options.shadows,
+            ))
         self._clouds, self._frustums = [], []
         for v in content.views:
             pts = v.points_world[:: max(1, len(v.points_world) // 20000)]
@@ -112,35 +224,32 @@ class Viewer:
                     image=np.repeat(img[:, :, None], 3, axis=2), wxyz=_wxyz(T[:3, :3]), position=T[:3, 3],
                 )
             )
-        self._frame_camera()
-        self._build_gui()
-        self.redraw()
+        self._scene_nodes += self._clouds + self._frustums
 
-    def _frame_camera(self) -> None:
-        """Start the browser camera looking at the placed objects (or everything) from above and aside."""
-        placed = self.content.meshes[1:] or self.content.meshes
-        pts = np.concatenate([m.mesh.bounds @ m.T_world_object[:3, :3].T + m.T_world_object[:3, 3] for m in placed])
-        centre = (pts.min(axis=0) + pts.max(axis=0)) / 2
-        radius = max(float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0))), 0.2)
+    def _aim_camera(self, content: ViewContent) -> None:
+        """The initial camera (and every connected browser's) on the objects on the support."""
         cam = self.server.initial_camera
-        cam.look_at = tuple(centre)
-        cam.position = tuple(centre + radius * np.array([1.0, -1.0, 1.0]))
+        self.camera_position, self.camera_look_at = frame_camera(content, float(cam.fov))
+        cam.look_at = tuple(self.camera_look_at)
+        cam.position = tuple(self.camera_position)
+        for client in self.server.get_clients().values():
+            client.camera.look_at = tuple(self.camera_look_at)
+            client.camera.position = tuple(self.camera_position)
 
     @property
     def url(self) -> str:
         """The address to open in a browser."""
         return f"http://{self.options.host}:{self.server.get_port()}"
 
-    def _build_gui(self) -> None:
+    def _build_scene_gui(self, content: ViewContent) -> None:
         g = self.server.gui
-        g.add_markdown(f"**{self.content.title}**")
-        self.info = g.add_markdown("Click a grasp to see its label and metrics.")
-        if self.content.grasps:
-            names = ["all"] + [grp.object_name for grp in self.content.grasps]
-            self.object_dropdown = g.add_dropdown("object", options=names, initial_value="all")
-            self.label_boxes = {k: g.add_checkbox(k, initial_value=True) for k in LABELS}
-            most = max(len(grp.transforms) for grp in self.content.grasps)
-            self.slider = g.add_slider("grasps", min=0, max=most, step=1, initial_value=min(self.state.max_grasps, most))
+        if content.grasps:
+            names = ["all"] + [grp.object_name for grp in content.grasps]
+            self.object_dropdown = g.add_dropdown("object", options=names, initial_value="all", order=10)
+            self.label_boxes = {k: g.add_checkbox(k, initial_value=self.state.labels[k], order=11 + i) for i, k in enumerate(LABELS)}
+            most = max(len(grp.transforms) for grp in content.grasps)
+            self.slider = g.add_slider("grasps per object", min=0, max=most, step=1, initial_value=min(self.state.max_grasps, most), order=20)
+            self._scene_gui += [self.object_dropdown, *self.label_boxes.values(), self.slider]
 
             @self.object_dropdown.on_update
             def _(_) -> None:
@@ -156,9 +265,10 @@ class Viewer:
                 self.state.max_grasps = int(self.slider.value)
                 self.redraw()
 
-        if self.content.views:
-            self.cloud_box = g.add_checkbox("point clouds", initial_value=True)
-            self.camera_box = g.add_checkbox("cameras", initial_value=True)
+        if content.views:
+            self.cloud_box = g.add_checkbox("point clouds", initial_value=True, order=30)
+            self.camera_box = g.add_checkbox("cameras", initial_value=True, order=31)
+            self._scene_gui += [self.cloud_box, self.camera_box]
 
             @self.cloud_box.on_update
             def _(_) -> None:
@@ -174,22 +284,30 @@ class Viewer:
         self.state.labels[label] = bool(value)
         self.redraw()
 
+    def shown(self, grp: GraspGroup) -> np.ndarray:
+        """Indices of ``grp``'s grasps drawn now: of those whose label is ticked, ``max_grasps`` spread over the
+        object (:func:`spread_subset`)."""
+        if not self.state.objects.get(grp.object_name, True):
+            return np.zeros(0, dtype=np.int64)
+        ticked = np.flatnonzero(np.isin(grp.labels, [k for k, on in self.state.labels.items() if on]))
+        return ticked[spread_subset(_grasp_points(grp.transforms[ticked]), self.state.max_grasps)]
+
     def redraw(self) -> None:
-        """Replace the grasp marker nodes by the current filters: one batched node per (object, label)."""
+        """Replace the grasp marker nodes by the current filters (one batched node per (object, label)) and
+        update the legend."""
         with self._lock:
             for handle, _ in self._grasp_nodes.values():
                 handle.remove()
             self._grasp_nodes = {}
             V = np.asarray(self._marker.vertices, dtype=np.float32)
             F = np.asarray(self._marker.faces, dtype=np.uint32)
+            counts = {k: [0, 0] for k in LABELS}
             for grp in self.content.grasps:
-                if not self.state.objects.get(grp.object_name, True):
-                    continue
-                shown = np.arange(len(grp.transforms))[: self.state.max_grasps]
+                shown = self.shown(grp)
                 for label in LABELS:
-                    if not self.state.labels[label]:
-                        continue
+                    counts[label][1] += int((grp.labels == label).sum())
                     idx = shown[grp.labels[shown] == label]
+                    counts[label][0] += len(idx)
                     if len(idx) == 0:
                         continue
                     T = grp.transforms[idx]
@@ -201,6 +319,25 @@ class Viewer:
                     )
                     h.on_click(lambda ev, grp=grp, idx=idx, T=T: self._clicked(ev, grp, idx, T))
                     self._grasp_nodes[(grp.object_name, label)] = (h, idx)
+            self.counts = {k: (v[0], v[1]) for k, v in counts.items()}
+            self.legend.content = self.legend_html()
+
+    def legend_html(self) -> str:
+        """The legend: a swatch per label present, its name, and how many of its grasps are drawn of all."""
+        rows = []
+        for label in LABELS:
+            shown, total = self.counts.get(label, (0, 0))
+            if total == 0:
+                continue
+            r, g, b = LABEL_COLORS[label]
+            rows.append(
+                f'<div style="display:flex;align-items:center;gap:6px;margin:2px 0">'
+                f'<span style="display:inline-block;width:14px;height:14px;border-radius:3px;background:rgb({r},{g},{b})"></span>'
+                f"<span><b>{label}</b> {shown} shown of {total}</span></div>"
+            )
+        if not rows:
+            rows.append("<div>no grasps</div>")
+        return '<div class="scenegen-legend" style="font:13px/1.35 sans-serif;padding:2px 0">' + "".join(rows) + "</div>"
 
     def _clicked(self, event, grp, idx: np.ndarray, T: np.ndarray) -> None:
         """The grasp nearest to the click ray (marker centre between the fingertips) is reported."""
@@ -254,11 +391,13 @@ def export_html(content: ViewContent, path: str | Path, *, options: ViewerOption
     """Write a self-contained HTML page of the view that opens with no server (file:// included).
 
     The page is viser's single-file client with the scene recording embedded; a small script hands the
-    recording to the client's playback mode through a blob URL.
+    recording to the client's playback mode through a blob URL, with the viewer's framing as the initial
+    camera, and the legend is drawn over the page (the recording holds the scene, not the control panel).
     """
     import base64
     import contextlib
     import dataclasses
+    import html as html_lib
     import importlib.resources
     import io
 
@@ -272,20 +411,43 @@ def export_html(content: ViewContent, path: str | Path, *, options: ViewerOption
         server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
         try:
             serializer = server.get_scene_serializer()
-            Viewer(content, dataclasses.replace(options, host="127.0.0.1", port=0), server=server)
+            v = Viewer(content, dataclasses.replace(options, host="127.0.0.1", port=0), server=server)
             data = serializer.serialize()
         finally:
             server.stop()
     client = (importlib.resources.files("viser") / "client" / "build" / "index.html").read_text(encoding="utf-8")
+    vec = lambda x: ",".join(f"{float(c):.5f}" for c in x)  # noqa: E731
+    camera = f"&initialCameraPosition={vec(v.camera_position)}&initialCameraLookAt={vec(v.camera_look_at)}&initialCameraUp=0,0,1"
     boot = (
         "<script>(function(){if(new URLSearchParams(location.search).get('playbackPath'))return;"
         f"var b=atob('{base64.b64encode(data).decode()}');var u=new Uint8Array(b.length);"
         "for(var i=0;i<b.length;i++)u[i]=b.charCodeAt(i);"
         "var url=URL.createObjectURL(new Blob([u],{type:'application/octet-stream'}));"
-        "history.replaceState(null,'','?playbackPath='+encodeURIComponent(url));})();</script>"
+        f"history.replaceState(null,'','?playbackPath='+encodeURIComponent(url)+'{camera}');}})();</script>"
     )
-    html = client.replace("<head>", "<head>" + boot, 1)
+    legend = (
+        '<div id="scenegen-legend" style="position:fixed;left:12px;bottom:12px;z-index:10000;background:rgba(255,255,255,0.92);'
+        'border:1px solid #ccc;border-radius:6px;padding:6px 10px;pointer-events:none">'
+        f'<div style="font:bold 13px sans-serif;margin-bottom:2px">{html_lib.escape(content.title)}</div>{v.legend_html()}</div>'
+    )
+    page = client.replace("<head>", "<head>" + boot, 1).replace("</body>", legend + "</body>", 1)
     path = Path(path)
     with atomic_output(path) as tmp:
-        tmp.write_text(html, encoding="utf-8")
+        tmp.write_text(page, encoding="utf-8")
     return path
+
+
+def export_pages(catalog: ViewCatalog, folder: str | Path, *, options: ViewerOptions = ViewerOptions(), progress=None) -> list[Path]:
+    """One page per catalog entry (:func:`export_html`), ``folder/<entry name>.html``; the folder is made.
+
+    Args:
+        progress: called with each page's path once it is written.
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    out = []
+    for k, e in enumerate(catalog.entries):
+        out.append(export_html(catalog.load(k), folder / f"{Path(e.name).stem}.html", options=options))
+        if progress is not None:
+            progress(out[-1])
+    return out

@@ -9,22 +9,31 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-__all__ = ["LABELS", "LABEL_COLORS", "MeshItem", "GraspGroup", "ViewItem", "ViewContent", "content_from_path"]
+__all__ = [
+    "LABELS", "LABEL_COLORS", "OBJECT_COLORS", "SUPPORT_COLOR", "MeshItem", "GraspGroup", "ViewItem", "ViewContent",
+    "SceneEntry", "ViewCatalog", "content_from_path", "catalog_from_path",
+]
 
 #: Grasp label groups and their marker colours (RGB).
 LABELS = ("success", "failure", "collided", "unknown")
 LABEL_COLORS = {"success": (30, 200, 40), "failure": (230, 30, 30), "collided": (250, 160, 0), "unknown": (90, 90, 220)}
-_OBJECT_COLORS = [(150, 150, 160), (120, 150, 190), (180, 140, 110), (150, 120, 170), (110, 170, 170), (190, 170, 120)]
+#: Placed objects' colours, in turn: saturated hues far from every label's (yellow, cyan, purple, magenta, teal,
+#: brown), so that an object and the grasp markers on it stand apart, and each object can be told by its hue.
+OBJECT_COLORS = [(230, 200, 40), (40, 190, 230), (150, 90, 220), (220, 60, 190), (30, 150, 130), (150, 100, 50)]
+#: The support's colour: a light neutral, dimmer than the objects on it.
+SUPPORT_COLOR = (200, 196, 188)
 
 
 @dataclass
 class MeshItem:
-    """A mesh to draw: name, mesh (own frame), pose ``T_world_object (4, 4)``, colour (RGB)."""
+    """A mesh to draw: name, mesh (own frame), pose ``T_world_object (4, 4)``, colour (RGB), and whether it is the
+    support (the camera frames the objects on it, not the support)."""
 
     name: str
     mesh: trimesh.Trimesh
     T_world_object: np.ndarray
     color: tuple[int, int, int]
+    is_support: bool = False
 
 
 @dataclass
@@ -71,10 +80,13 @@ def _from_scene(path: Path) -> ViewContent:
     from scenegen.scene_io import load_scene
 
     scene = load_scene(path)
-    meshes = [
-        MeshItem(o.name, o.asset.mesh, o.T_world_object, _OBJECT_COLORS[k % len(_OBJECT_COLORS)])
-        for k, o in enumerate(scene.objects)
-    ]
+    meshes, k = [], 0
+    for o in scene.objects:
+        if o.is_support:
+            meshes.append(MeshItem(o.name, o.asset.mesh, o.T_world_object, SUPPORT_COLOR, is_support=True))
+        else:
+            meshes.append(MeshItem(o.name, o.asset.mesh, o.T_world_object, OBJECT_COLORS[k % len(OBJECT_COLORS)]))
+            k += 1
     groups = []
     for o in scene.placed:
         g = o.grasps
@@ -110,7 +122,7 @@ def _from_grasp_file(path: Path, mesh_root: str | os.PathLike[str] | None) -> Vi
         labels = np.where(success, "success", "failure").astype(object)
     metrics = dict(g.qualities.get(source, {})) if source else {}
     return ViewContent(
-        f"grasps {path.name}", [MeshItem(asset.name, asset.mesh, np.eye(4), _OBJECT_COLORS[1])], [GraspGroup(asset.name, g.transforms, labels, metrics)]
+        f"grasps {path.name}", [MeshItem(asset.name, asset.mesh, np.eye(4), OBJECT_COLORS[0])], [GraspGroup(asset.name, g.transforms, labels, metrics)]
     )
 
 
@@ -126,12 +138,8 @@ def content_from_path(path: str | os.PathLike[str], *, mesh_root: str | None = N
     """
     from labels.h5read import open_h5
 
-    from labels.pathcheck import not_a_file
-
     path = Path(path)
-    problem = not_a_file(path, folder_hint="give a scene .h5 (a dataset's scenes are scenes/*.h5), a grasp .h5 or a mesh")
-    if problem:
-        raise ViewerError(problem)
+    _check_file(path)
     if path.suffix.lower() == ".h5":
         with open_h5(path, ViewerError) as f:
             is_scene = f.attrs.get("format") == "scenegen-scene"
@@ -139,4 +147,138 @@ def content_from_path(path: str | os.PathLike[str], *, mesh_root: str | None = N
     from scenegen.assets import load_mesh
 
     mesh = load_mesh(path, repair=True)
-    return ViewContent(f"mesh {path.name}", [MeshItem(path.stem, mesh, np.eye(4), _OBJECT_COLORS[1])])
+    return ViewContent(f"mesh {path.name}", [MeshItem(path.stem, mesh, np.eye(4), OBJECT_COLORS[0])])
+
+
+@dataclass(frozen=True)
+class SceneEntry:
+    """One scene a viewer can show, with what its picker says about it.
+
+    Attributes:
+        name: the scene's name (a dataset's ``NNNNNN``, else the file's name).
+        path: the file shown (a scene ``.h5``, a grasp ``.h5`` or a mesh).
+        seed: the scene's seed, if it has one.
+        objects: objects placed, if known.
+        labelled: fraction of its grasps that carry a label (success or failure), if known.
+    """
+
+    name: str
+    path: Path
+    seed: int | None = None
+    objects: int | None = None
+    labelled: float | None = None
+
+    @property
+    def caption(self) -> str:
+        """The picker's line: ``"000003 · seed 123 · 7 objects · 100% labelled"``."""
+        parts = [self.name]
+        if self.seed is not None:
+            parts.append(f"seed {self.seed}")
+        if self.objects is not None:
+            parts.append(f"{self.objects} objects")
+        if self.labelled is not None:
+            parts.append(f"{100 * self.labelled:.0f}% labelled")
+        return " · ".join(parts)
+
+
+@dataclass(frozen=True)
+class ViewCatalog:
+    """What a viewer can show: one entry, or a dataset's scenes (a scene picker).
+
+    Attributes:
+        title: the dataset's folder or the file.
+        entries: the scenes, in order.
+        mesh_root: root that ACRONYM ``object/file`` paths are relative to (grasp files).
+        dataset: the entries are a dataset's scenes (their titles name the dataset and the scene).
+    """
+
+    title: str
+    entries: tuple[SceneEntry, ...]
+    mesh_root: str | None = None
+    dataset: bool = False
+
+    def load(self, k: int) -> ViewContent:
+        """Entry ``k`` read into :class:`ViewContent`."""
+        content = content_from_path(self.entries[k].path, mesh_root=self.mesh_root)
+        if self.dataset:
+            content.title = f"{self.title}, scene {self.entries[k].caption}"
+        return content
+
+    def index(self, name: str) -> int:
+        """The position of the entry called ``name`` (a dataset scene's ``NNNNNN``; its number also does).
+
+        Raises:
+            ViewerError: no such scene.
+        """
+        for k, e in enumerate(self.entries):
+            if e.name == name or (name.isdigit() and e.name.isdigit() and int(e.name) == int(name)):
+                return k
+        some = ", ".join(e.name for e in self.entries[:5])
+        raise ViewerError(f"{self.title}: no scene {name!r} (it has {len(self.entries)}: {some}{', ...' if len(self.entries) > 5 else ''})")
+
+
+def _labelled_fraction(path: Path) -> float | None:
+    """Fraction of a scene file's placed-object grasps that have a label, read from its label arrays only."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            n = labelled = 0
+            for g in f["objects"].values():
+                if "grasps" in g:
+                    label = g["grasps"]["label"][()]
+                    n += len(label)
+                    labelled += int((label >= 0).sum())
+    except (OSError, KeyError):
+        return None
+    return labelled / n if n else None
+
+
+def catalog_from_path(path: str | os.PathLike[str], *, mesh_root: str | None = None) -> ViewCatalog:
+    """What ``scenegen view PATH`` shows: a dataset folder (its finished scenes, in order), a dataset's scene
+    folder (``scenes/NNNNNN``), or one file (see :func:`content_from_path`).
+
+    Raises:
+        ViewerError: nothing viewable there (a dataset's own errors, such as a damaged manifest, are raised as
+            they are).
+    """
+    path = Path(path)
+    if path.is_dir():
+        from scenegen.dataset_files import MANIFEST, Dataset
+
+        if (path / MANIFEST).is_file():
+            ds = Dataset(path)
+            if not len(ds):
+                raise ViewerError(f"{path}: a dataset with no finished scene yet")
+            done = ds.manifest["done"]
+            entries = []
+            for name in ds.names:
+                f = path / "scenes" / name / "scene.h5"
+                seed = _scene_seed(f)
+                entries.append(SceneEntry(name, f, seed, done[name].get("objects"), _labelled_fraction(f)))
+            return ViewCatalog(f"dataset {path.name}", tuple(entries), mesh_root, dataset=True)
+        if (path / "scene.h5").is_file():
+            f = path / "scene.h5"
+            return ViewCatalog(f"dataset {path.parent.parent.name}", (SceneEntry(path.name, f, _scene_seed(f), None, _labelled_fraction(f)),), mesh_root, dataset=True)
+        raise ViewerError(f"{path}: a folder that is neither a dataset (no {MANIFEST}) nor a dataset's scene folder (no scene.h5)")
+    _check_file(path)
+    return ViewCatalog(path.name, (SceneEntry(path.name, path),), mesh_root)
+
+
+def _check_file(path: Path) -> None:
+    from labels.pathcheck import not_a_file
+
+    problem = not_a_file(path, folder_hint="give a dataset folder, a scene .h5, a grasp .h5 or a mesh")
+    if problem:
+        raise ViewerError(problem)
+
+
+def _scene_seed(path: Path) -> int | None:
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            seed = int(f.attrs.get("seed", -1))
+    except OSError:
+        return None
+    return None if seed < 0 else seed
