@@ -37,10 +37,10 @@ def main() -> None:
         dt, manifest = run(w, args.scenes, spec)
         rate = args.scenes / dt * 60
         base = base or rate
-        per_scene = sum(e["seconds"] for e in manifest["done"].values()) / len(manifest["done"])
+        per_scene = sum(e["seconds"] for e in manifest.done.values()) / len(manifest.done)
         steady = w / per_scene * 60  # scenes/min once objects are sampled and workers are up
         base_steady = base_steady or steady
-        rss = max(e["max_rss_mb"] for e in manifest["done"].values())
+        rss = max(e["max_rss_mb"] for e in manifest.done.values())
         print(
             f"{w} worker(s): {dt:6.1f} s, {rate:5.1f} scenes/min (speed-up {rate / base:.2f}x); "
             f"{per_scene:.3f} s per scene in a worker, steady state {steady:5.1f} scenes/min (speed-up {steady / base_steady:.2f}x); "

@@ -359,18 +359,23 @@ def _make_dataset(args) -> int:
     finally:
         executor.close()
     dt = time.perf_counter() - t0
-    if not manifest["done"] and manifest["failed"]:
+    if not manifest.done and manifest.failed:
         # every scene failed: bad input (a garbage support or object), not a dataset; a folder this run made
         # is removed, so nothing is left behind
-        first = sorted(manifest["failed"].items())[0]
+        first = sorted(manifest.failed.items())[0]
         if created:
             import shutil
 
             shutil.rmtree(args.out, ignore_errors=True)
-        raise UsageError(f"every one of the {len(manifest['failed'])} scenes failed; the first, {first[0]}: {first[1]}")
-    print(f"dataset {args.out}: {len(manifest['done'])} scenes done, {len(manifest['failed'])} failed, in {dt:.1f} s ({args.backend}, {args.workers} workers)")
-    for name, err in sorted(manifest["failed"].items()):
-        print(f"  failed scene {name}: {err}")
+        raise UsageError(f"every one of the {len(manifest.failed)} scenes failed; the first, {first[0]}: {first[1]}")
+    print(f"dataset {args.out}: {len(manifest.done)} scenes done, {len(manifest.failed)} failed, in {dt:.1f} s ({args.backend}, {args.workers} workers)")
+    if manifest.failed:
+        for name, err in sorted(manifest.failed.items())[:5]:
+            print(f"  failed scene {name}: {err}", file=sys.stderr)
+        listed = Path(args.out) / "manifest.json"
+        print(f"scenegen: error: {len(manifest.failed)} of {args.scenes} scenes failed (each with its reason under "
+              f"'failed' in {listed}); rerun the same command to retry them", file=sys.stderr)
+        return 1
     return 0
 
 

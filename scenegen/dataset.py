@@ -6,6 +6,7 @@ The folder's format, the manifest and the consumer API (:class:`Dataset`) are
 Layout of a dataset folder ``DIR`` (see ``docs/formats.md``)::
 
     DIR/manifest.json             spec, objects, finished scenes (with their file checksums), failed scenes (error)
+    DIR/journal.jsonl             scenes finished or failed since manifest.json was compacted (one line each)
     DIR/objects/<key>.h5          each object's sampled grasps (ACRONYM layout), made once before the scenes
     DIR/scenes/NNNNNN/scene.h5    the scene file (scenegen/scene_io.py)
     DIR/scenes/NNNNNN/view_MMM*   its rendered views (scenegen/views.py)
@@ -31,11 +32,11 @@ from pathlib import Path
 import numpy as np
 
 from labels import HAND_MODELS, panda
-from scenegen.dataset_files import FORMAT_VERSION, MANIFEST, Dataset, DatasetScene, _read_manifest, _sha256, _verified, _write_manifest
+from scenegen.dataset_files import FORMAT_VERSION, MANIFEST, Dataset, DatasetScene, Manifest, ManifestJournal, _sha256, _verified
 from scenegen.errors import DatasetError, ScenegenError, UsageError
 from scenegen.seeds import scene_streams
 
-__all__ = ["DatasetSpec", "generate_dataset", "Dataset", "DatasetScene", "scene_seed", "MANIFEST"]
+__all__ = ["DatasetSpec", "SceneJob", "generate_dataset", "Dataset", "DatasetScene", "Manifest", "scene_seed", "MANIFEST"]
 
 log = logging.getLogger(__name__)
 
@@ -156,16 +157,37 @@ def _load_object_grasps(out: Path, spec: DatasetSpec, objects: dict) -> None:
             _worker_cache[key] = read_grasp_file(out / entry["file"]).grasps
 
 
-def _scene_task(job: tuple[str, dict, int]) -> dict:
-    """Build, render and write scene k into the dataset folder (runs in a worker)."""
+@dataclass(frozen=True)
+class SceneJob:
+    """One scene for a worker to make.
+
+    Attributes:
+        out: the dataset folder.
+        spec: the run's :class:`DatasetSpec` as JSON (what crosses to a worker process).
+        index: the scene's number ``k`` (its seed is ``scene_seed(spec seed, k)``).
+        objects: the manifest's object entries (each object's grasp file).
+    """
+
+    out: str
+    spec: dict
+    index: int
+    objects: dict
+
+    @property
+    def name(self) -> str:
+        """The scene's folder name, ``NNNNNN``."""
+        return f"{self.index:06d}"
+
+
+def _scene_task(job: SceneJob) -> dict:
+    """Build, render and write scene ``job.index`` into the dataset folder (runs in a worker)."""
     from scenegen.pipeline import SceneRequest, build_scene
     from scenegen.sources import ObjectOptions
     from scenegen.placement import PlacementOptions
     from scenegen.scene_io import save_scene
 
-    out, spec_json, k, objects = job
-    spec = DatasetSpec.from_json(spec_json)
-    out = Path(out)
+    spec = DatasetSpec.from_json(job.spec)
+    out, k, objects = Path(job.out), job.index, job.objects
     _load_object_grasps(out, spec, objects)
     s = scene_seed(spec.seed, k)
     streams = scene_streams(s)
@@ -186,7 +208,7 @@ def _scene_task(job: tuple[str, dict, int]) -> dict:
     )
     t0 = time.perf_counter()
     scene = build_scene(request, grasp_cache=_worker_cache, grasp_seed=spec.seed, asset_cache=_asset_cache)
-    name = f"{k:06d}"
+    name = job.name
     tmp = out / ".tmp" / f"{name}.{os.getpid()}"
     if tmp.exists():
         shutil.rmtree(tmp)
@@ -222,11 +244,12 @@ def generate_dataset(
     """Generate scenes ``0 .. scenes-1`` into ``out``, resuming what a previous run finished.
 
     Finished scenes whose files match the manifest checksum are skipped; a missing or corrupt one is
-    made again; a failing scene is recorded with its error and the run goes on. The manifest is
-    rewritten atomically after every scene, so an interrupted run leaves a valid dataset.
+    made again; a failing scene is recorded with its error and the run goes on. Each scene's outcome is
+    one line appended to the dataset's journal (O(1) per scene), folded into ``manifest.json`` when the run
+    ends, so an interrupted run leaves a valid dataset.
 
     Returns:
-        The manifest (``{"spec", "done": {name: info}, "failed": {name: error}}``).
+        The :class:`Manifest` (``done``: name -> entry, ``failed``: name -> error, ...).
 
     Raises:
         ValueError: ``out`` holds a dataset made with a different spec.
@@ -266,32 +289,32 @@ def folder_lock(out: Path):
             fcntl.flock(f, fcntl.LOCK_UN)
 
 
-def _generate(out: Path, spec: DatasetSpec, scenes: int, *, executor, progress) -> dict:
+def _generate(out: Path, spec: DatasetSpec, scenes: int, *, executor, progress) -> Manifest:
     """:func:`generate_dataset`'s work, under the folder lock."""
-    manifest = _read_manifest(out) or {"format_version": FORMAT_VERSION, "spec": spec.to_json(), "done": {}, "failed": {}}
-    if manifest.get("format_version") != FORMAT_VERSION:
+    manifest = Manifest.load(out) or Manifest(FORMAT_VERSION, spec.to_json())
+    if manifest.format_version != FORMAT_VERSION:
         raise DatasetError(
-            f"{out}: holds a dataset of format version {manifest.get('format_version')} (this scenegen writes "
+            f"{out}: holds a dataset of format version {manifest.format_version} (this scenegen writes "
             f"{FORMAT_VERSION}, whose scenes differ for the same seed); use another --out to make a new one"
         )
-    if manifest.get("spec") != spec.to_json():
+    if manifest.spec != spec.to_json():
         raise DatasetError(f"{out}: holds a dataset made with other options; use another --out or the same options")
     todo = []
     for k in range(scenes):
         name = f"{k:06d}"
-        entry = manifest["done"].get(name)
+        entry = manifest.done.get(name)
         if entry is not None and _verified(out, name, entry):
             continue
         if entry is not None:
             log.warning("%s: scene %s is missing or corrupt; making it again", out, name)
-            manifest["done"].pop(name)
+            manifest.done.pop(name)
         todo.append(k)
-    manifest["failed"] = {k: v for k, v in manifest["failed"].items() if int(k) not in todo}
+    pending = {f"{k:06d}" for k in todo}
+    manifest.failed = {k: v for k, v in manifest.failed.items() if k not in pending}
     shutil.rmtree(out / ".tmp", ignore_errors=True)
-    manifest.setdefault("objects", {})
     if not spec.object_options.get("random_size") and todo:
         # objects first: each object's grasps are sampled once, in parallel, not once per worker
-        objects = manifest["objects"]
+        objects = manifest.objects
         need = [
             src for src in dict.fromkeys(spec.objects)
             if src not in objects
@@ -303,25 +326,23 @@ def _generate(out: Path, spec: DatasetSpec, scenes: int, *, executor, progress) 
                 objects[job[2]] = result
             else:  # scenes that draw it will fail with the same error and be recorded
                 log.warning("object %s: %s", job[2], error)
-        manifest["objects"] = dict(sorted(objects.items()))
-    _write_manifest(out, manifest)
+    manifest.compact(out)  # the snapshot the journal of this run appends to
     done_before = scenes - len(todo)
     if progress:
         progress(done_before, scenes)
     spec_json = spec.to_json()
     count = done_before
-    jobs = [(str(out), spec_json, k, manifest["objects"]) for k in todo]
-    for job, result, error in executor.map_unordered(_scene_task, jobs):
-        name = f"{job[2]:06d}"
-        if error is None:
-            manifest["done"][name] = result
-        else:
-            log.warning("scene %s failed: %s", name, error)
-            manifest["failed"][name] = error
-        manifest["done"] = dict(sorted(manifest["done"].items()))
-        _write_manifest(out, manifest)
-        count += 1
-        if progress:
-            progress(count, scenes)
+    jobs = [SceneJob(str(out), spec_json, k, manifest.objects) for k in todo]
+    with ManifestJournal(out, manifest) as journal:
+        for job, result, error in executor.map_unordered(_scene_task, jobs):
+            if error is None:
+                journal.done(job.name, result)
+            else:
+                log.warning("scene %s failed: %s", job.name, error)
+                journal.failed(job.name, error)
+            count += 1
+            if progress:
+                progress(count, scenes)
+    manifest.compact(out)
     shutil.rmtree(out / ".tmp", ignore_errors=True)
     return manifest

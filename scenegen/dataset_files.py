@@ -3,6 +3,7 @@
 Layout of a dataset folder ``DIR`` (see ``docs/formats.md``)::
 
     DIR/manifest.json             format version, spec, objects, finished scenes (with their file checksums), failed scenes
+    DIR/journal.jsonl             scenes finished or failed since manifest.json was last compacted, one JSON line each
     DIR/objects/<key>.h5          each object's sampled grasps (ACRONYM layout), made once before the scenes
     DIR/scenes/NNNNNN/scene.h5    the scene file (scenegen/scene_io.py)
     DIR/scenes/NNNNNN/view_MMM*   its rendered views (scenegen/view_files.py)
@@ -17,6 +18,7 @@ import hashlib
 import json
 import os
 from collections.abc import Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +28,7 @@ from scenegen.errors import DatasetError
 from scenegen.scene_io import load_scene
 from scenegen.view_files import read_view
 
-__all__ = ["Dataset", "DatasetScene", "MANIFEST", "FORMAT_VERSION"]
+__all__ = ["Dataset", "DatasetScene", "Manifest", "ManifestJournal", "MANIFEST", "JOURNAL", "FORMAT_VERSION"]
 
 MANIFEST = "manifest.json"
 #: 2: the support and the object count of a scene draw from streams of their own (``scenegen.seeds``);
@@ -42,27 +44,164 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def _read_manifest(out: Path) -> dict | None:
-    path = out / MANIFEST
-    if not path.exists():
-        return None
-    try:
-        manifest = json.loads(path.read_text(encoding="utf-8"))
-    except UnicodeDecodeError:
-        raise DatasetError(f"{path}: unreadable manifest (not UTF-8 text: a damaged or foreign file)") from None
-    except (OSError, json.JSONDecodeError) as e:
-        raise DatasetError(f"{path}: unreadable manifest ({e})") from None
-    if not isinstance(manifest, dict) or not isinstance(manifest.get("done"), dict):
-        raise DatasetError(f"{path}: not a scenegen dataset manifest (no 'done' table)")
-    version = manifest.get("format_version", 0)
-    if not isinstance(version, int) or version > FORMAT_VERSION:
-        raise DatasetError(f"{path}: dataset format version {version} is newer than this reader ({FORMAT_VERSION})")
-    return manifest
+#: ``manifest.json`` is indented below this many scenes, one line at or above it.
+INDENT_LIMIT = 10_000
+#: The journal beside the manifest: one JSON line per scene finished (its entry, with ``scene``) or failed
+#: (``{"scene", "failed"}``) since the last compaction.
+JOURNAL = "journal.jsonl"
 
 
-def _write_manifest(out: Path, manifest: dict) -> None:
-    with atomic_output(out / MANIFEST) as tmp:
-        tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True))
+@dataclass
+class Manifest:
+    """A dataset's manifest: what it is made of, and which scenes are finished or failed.
+
+    On disk it is ``manifest.json`` (a compacted snapshot) plus ``journal.jsonl`` (one JSON line per scene
+    finished or failed since): a run appends a line per scene, so writing, resuming and reading cost O(1) per
+    scene however large the dataset, and :meth:`compact` folds the journal into the snapshot when a run ends.
+    A reader replays the journal, so a dataset whose run was interrupted reads whole.
+
+    Attributes:
+        format_version: the dataset format (:data:`FORMAT_VERSION` for new datasets).
+        spec: the :class:`scenegen.dataset.DatasetSpec` as JSON.
+        objects: object source -> its grasp file entry (``file``, ``scale``, ``sha256``).
+        done: scene name (``NNNNNN``) -> its entry (``sha256`` of ``scene.h5``, ``objects``, ``not_placed``,
+            ``seconds``, ``max_rss_mb``).
+        failed: scene name -> the error that stopped it.
+    """
+
+    format_version: int
+    spec: dict
+    objects: dict = field(default_factory=dict)
+    done: dict = field(default_factory=dict)
+    failed: dict = field(default_factory=dict)
+
+    @staticmethod
+    def load(out: str | os.PathLike[str]) -> Manifest | None:
+        """The manifest of dataset folder ``out`` with its journal replayed; None if it has none.
+
+        A last journal line cut short (a run killed while writing it) is ignored: its scene is made again.
+
+        Raises:
+            DatasetError: the manifest or the journal is damaged, foreign or of a newer format.
+        """
+        out = Path(out)
+        path = out / MANIFEST
+        if not path.exists():
+            return None
+        try:
+            d = json.loads(path.read_text(encoding="utf-8"))
+        except UnicodeDecodeError:
+            raise DatasetError(f"{path}: unreadable manifest (not UTF-8 text: a damaged or foreign file)") from None
+        except (OSError, json.JSONDecodeError) as e:
+            raise DatasetError(f"{path}: unreadable manifest ({e})") from None
+        if not isinstance(d, dict) or not isinstance(d.get("done"), dict):
+            raise DatasetError(f"{path}: not a scenegen dataset manifest (no 'done' table)")
+        version = d.get("format_version", 0)
+        if not isinstance(version, int) or version > FORMAT_VERSION:
+            raise DatasetError(f"{path}: dataset format version {version} is newer than this reader ({FORMAT_VERSION})")
+        m = Manifest(version, d.get("spec"), dict(d.get("objects") or {}), d["done"], dict(d.get("failed") or {}))
+        m._replay(out / JOURNAL)
+        return m
+
+    def _replay(self, journal: Path) -> None:
+        try:
+            raw = journal.read_bytes()
+        except FileNotFoundError:
+            return
+        except OSError as e:
+            raise DatasetError(f"{journal}: unreadable journal ({e.strerror or e})") from None
+        text = raw.decode("utf-8", errors="replace")
+        if not text.endswith("\n"):
+            text = text[: text.rfind("\n") + 1]  # drop a last line cut short by a killed run
+        body = text.rstrip("\n").replace("\n\n", "\n")
+        if not body:
+            return
+        import gc
+
+        gc_was_on = gc.isenabled()
+        gc.disable()  # a million fresh dicts, none of them cyclic: the collector would only slow the parse
+        try:  # one parse of every line at once
+            records = json.loads("[" + body.replace("\n", ",") + "]")
+        except json.JSONDecodeError:
+            for k, ln in enumerate(body.split("\n")):
+                try:
+                    json.loads(ln)
+                except json.JSONDecodeError:
+                    raise DatasetError(f"{journal}: line {k + 1} is not a journal entry (a damaged file)") from None
+            raise DatasetError(f"{journal}: not a journal (a damaged or foreign file)") from None
+        finally:
+            if gc_was_on:
+                gc.enable()
+        try:
+            latest = {r["scene"]: r for r in records}  # a scene's last line is its outcome
+        except (TypeError, KeyError):
+            raise DatasetError(f"{journal}: an entry without a scene name (a damaged or foreign file)") from None
+        done, failed = self.done, self.failed
+        if not failed and not any("failed" in r for r in latest.values()):
+            done.update(latest)  # the common case: every line a finished scene
+            return
+        for name, r in latest.items():
+            if "failed" in r:
+                failed[name] = r["failed"]
+                done.pop(name, None)
+            else:
+                done[name] = r
+                failed.pop(name, None)
+
+    def to_json(self) -> dict:
+        """The snapshot written to ``manifest.json`` (scenes sorted by name)."""
+        return {
+            "format_version": self.format_version, "spec": self.spec, "objects": dict(sorted(self.objects.items())),
+            "done": dict(sorted(self.done.items())), "failed": dict(sorted(self.failed.items())),
+        }
+
+    def compact(self, out: str | os.PathLike[str]) -> None:
+        """Write ``manifest.json`` (atomically) with everything, then drop the journal it now holds."""
+        out = Path(out)
+        # indented for a person to read; past INDENT_LIMIT scenes on one line, because the json module's
+        # indenting encoder is pure Python (20 s for a million scenes, against 2 s)
+        indent = 1 if len(self.done) + len(self.failed) < INDENT_LIMIT else None
+        with atomic_output(out / MANIFEST) as tmp:
+            tmp.write_text(json.dumps(self.to_json(), indent=indent, sort_keys=True, separators=None if indent else (",", ":")))
+        (out / JOURNAL).unlink(missing_ok=True)
+
+
+class ManifestJournal:
+    """Appends scene outcomes to a dataset's journal (:class:`Manifest`), one JSON line each, flushed per line.
+
+    Use as a context manager; each record also updates the in-memory :class:`Manifest`.
+    """
+
+    def __init__(self, out: str | os.PathLike[str], manifest: Manifest) -> None:
+        self.path = Path(out) / JOURNAL
+        self.manifest = manifest
+        self._f = open(self.path, "a", encoding="utf-8")
+
+    def done(self, name: str, entry: dict) -> None:
+        """Scene ``name`` is finished, with its entry (the line is the entry itself, which names its scene)."""
+        entry = {**entry, "scene": name}
+        self.manifest.done[name] = entry
+        self.manifest.failed.pop(name, None)
+        self._write(entry)
+
+    def failed(self, name: str, error: str) -> None:
+        """Scene ``name`` failed with ``error``."""
+        self.manifest.failed[name] = error
+        self.manifest.done.pop(name, None)
+        self._write({"scene": name, "failed": error})
+
+    def _write(self, record: dict) -> None:
+        self._f.write(json.dumps(record, sort_keys=True, separators=(",", ":")) + "\n")
+        self._f.flush()  # a killed run keeps every line written (the OS has it); not fsync'd per scene
+
+    def close(self) -> None:
+        self._f.close()
+
+    def __enter__(self) -> ManifestJournal:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
 
 def _verified(out: Path, name: str, entry: dict) -> bool:
@@ -127,11 +266,11 @@ class Dataset:
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
         self.path = Path(path)
-        manifest = _read_manifest(self.path)
+        manifest = Manifest.load(self.path)
         if manifest is None:
             raise DatasetError(f"{self.path}: not a dataset (no {MANIFEST})")
         self.manifest = manifest
-        self.names = sorted(manifest["done"])
+        self.names = sorted(manifest.done)
 
     def __len__(self) -> int:
         return len(self.names)

@@ -51,7 +51,7 @@ def dataset_stats(dataset_dir: str | os.PathLike[str]) -> dict:
 
     return {
         "scenes": len(ds),
-        "failed_scenes": len(ds.manifest.get("failed", {})),
+        "failed_scenes": len(ds.manifest.failed),
         "object_mass_kg": summary(masses),
         "object_size_m": summary(sizes),
         "object_success_rate": summary(success),

@@ -1,3 +1,4 @@
+import json
 import subprocess
 import sys
 
@@ -344,7 +345,7 @@ def test_folders_links_and_missing_files_are_told_apart(tmp_path):
         (["sample-grasps", str(tmp_path / "loop1"), "--out", str(tmp_path / "o.h5")], "symbolic link that leads nowhere"),
         (["sample-grasps", str(tmp_path / "nothing.obj"), "--out", str(tmp_path / "o.h5")], "no such file"),
         (["label-grasps", str(tmp_path / "empty")], "no .h5 files in this folder"),
-        (["view", str(tmp_path / "empty"), "--export", str(tmp_path / "p.html")], "is a folder, not a file; give a scene .h5"),
+        (["view", str(tmp_path / "empty"), "--export", str(tmp_path / "p.html")], "a folder that is neither a dataset"),
     ]
     for args, words in cases:
         r = run(*args)
@@ -403,3 +404,17 @@ def test_a_dataset_whose_every_scene_fails_is_an_error_and_leaves_nothing(tmp_pa
     r = run("make-dataset", "--out", str(out), "--scenes", "2", "--views", "0", "--support", str(garbage), "--workers", "1")
     assert r.returncode == 2 and "every one of the 2 scenes failed" in r.stderr and "garbage.obj" in r.stderr
     assert "Traceback" not in r.stderr and not out.exists()  # no manifest, no lock
+
+
+def test_a_dataset_with_some_failed_scenes_exits_1_and_says_where_they_are_listed(tmp_path):
+    bad = tmp_path / "open.stl"
+    box = trimesh.creation.box(extents=[0.05, 0.05, 0.05])
+    trimesh.Trimesh(box.vertices, box.faces[:-2]).export(bad)
+    out = tmp_path / "ds"
+    r = run("make-dataset", "--out", str(out), "--scenes", "6", "--views", "0", "--grasps", "20", "--workers", "1",
+            "--objects", "demo:box", str(bad), "--num-objects", "1", "--seed", "1")
+    manifest = json.loads((out / "manifest.json").read_text())
+    n = len(manifest["failed"])
+    assert 0 < n < 6 and len(manifest["done"]) == 6 - n
+    assert r.returncode == 1, r.stderr
+    assert f"{n} of 6 scenes failed" in r.stderr and str(out / "manifest.json") in r.stderr and "Traceback" not in r.stderr

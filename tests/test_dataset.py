@@ -87,9 +87,12 @@ def test_failing_scene_is_recorded_and_the_run_goes_on(tmp_path):
         manifest = generate_dataset(tmp_path / "d", spec, 6, executor=ex)
     finally:
         ex.close()
-    assert manifest["failed"] and manifest["done"]
-    assert len(manifest["failed"]) + len(manifest["done"]) == 6
-    assert all("open.stl" in e and "watertight" in e for e in manifest["failed"].values())
+    assert manifest.failed and manifest.done
+    assert len(manifest.failed) + len(manifest.done) == 6
+    assert all("open.stl" in e and "watertight" in e for e in manifest.failed.values())
+    # the compacted manifest holds what the run returned, the journal is folded into it
+    assert json.loads((tmp_path / "d" / "manifest.json").read_text())["failed"] == manifest.failed
+    assert not (tmp_path / "d" / "journal.jsonl").exists()
     with pytest.raises(ValueError, match="other options"):
         generate_dataset(tmp_path / "d", SPEC, 1, executor=None)
 
@@ -102,14 +105,16 @@ def test_resume_after_a_killed_run(reference, tmp_path):
     proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     t0 = time.time()
     while time.time() - t0 < 120:
-        m = out / "manifest.json"
-        if m.exists() and json.loads(m.read_text())["done"]:
+        j = out / "journal.jsonl"  # one line per finished scene
+        if j.exists() and j.read_text().count("\n") >= 1:
             break
         time.sleep(0.1)
     os.killpg(proc.pid, signal.SIGKILL)  # the driver and its worker, mid-run
     proc.wait()
-    manifest = json.loads((out / "manifest.json").read_text())  # still valid
-    assert 1 <= len(manifest["done"]) <= 3
+    with open(out / "journal.jsonl", "a") as f:
+        f.write('{"scene": "000002", "do')  # as if killed while writing a line: ignored, the scene made again
+    manifest = Dataset(out).manifest  # still valid: the snapshot plus the journal
+    assert 1 <= len(manifest.done) <= 3
     r = subprocess.run(args, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert _files(out) == _files(reference)
@@ -198,7 +203,7 @@ def test_a_second_run_into_a_locked_folder_is_refused(tmp_path):
         fcntl.flock(held, fcntl.LOCK_UN)
     spec = DatasetSpec(objects=("demo:box",), objects_per_scene=(1, 1), views=0, grasps_per_object=20, seed=1)
     manifest = generate_dataset(out, spec, 1, executor=LocalExecutor(1))
-    assert len(manifest["done"]) == 1
+    assert len(manifest.done) == 1
 
 
 def test_files_honour_the_umask(tmp_path):
@@ -274,7 +279,7 @@ def test_seed_plan_names_every_stream_and_old_datasets_are_not_resumed(tmp_path)
             generate_dataset(out, spec, 1, executor=ex)
     finally:
         ex.close()
-    assert Dataset(out).manifest["format_version"] == 1  # still readable
+    assert Dataset(out).manifest.format_version == 1  # still readable
 
 
 def _children(pid: int) -> list[int]:

@@ -250,7 +250,7 @@ def catalog_from_path(path: str | os.PathLike[str], *, mesh_root: str | None = N
             ds = Dataset(path)
             if not len(ds):
                 raise ViewerError(f"{path}: a dataset with no finished scene yet")
-            done = ds.manifest["done"]
+            done = ds.manifest.done
             entries = []
             for name in ds.names:
                 f = path / "scenes" / name / "scene.h5"
