@@ -15,6 +15,7 @@ from typing import Literal
 
 import fcl
 import numpy as np
+import trimesh
 import shapely
 
 from scenegen.assets import ObjectAsset
@@ -86,6 +87,61 @@ def _fcl_transform(T: np.ndarray) -> fcl.Transform:
     return fcl.Transform(T[:3, :3], T[:3, 3])
 
 
+def _cdf(p: np.ndarray) -> np.ndarray:
+    """The cumulative distribution ``numpy.random.Generator.choice`` builds from the probabilities ``p``."""
+    cdf = np.cumsum(p)
+    cdf /= cdf[-1]
+    return cdf
+
+
+def _draw(cdf: np.ndarray, rng: np.random.Generator) -> int:
+    """``rng.choice(len(cdf), p=p)`` for the ``cdf`` of ``p`` (:func:`_cdf`): the same draw from the same
+    stream (numpy's own method: one uniform, searched in the cdf), without re-checking ``p`` every call."""
+    return int(cdf.searchsorted(rng.random(), side="right"))
+
+
+def _collide(a: fcl.CollisionObject, b: fcl.CollisionObject) -> bool:
+    data = fcl.CollisionData()
+    fcl.collide(a, b, data.request, data.result)
+    return bool(data.result.is_collision)
+
+
+#: The support's parts above each surface, by (support mesh content hash, pose, heights, lift).
+_ABOVE: dict = {}
+
+
+def _parts_above(support: ObjectAsset, T_ws: np.ndarray, heights: tuple[float, ...], lift: float) -> list:
+    """Per surface height ``h``: an FCL object of the support's triangles (world frame) with a vertex above
+    ``h + lift / 2``, or None when there are none (a table top open from above).
+
+    An object placed on that surface has every point at or above ``h + lift``, so it can meet no other triangle
+    of the support: checking it against this part gives the same answer as against the whole support, for
+    far less work (most candidates rest just above the table top's own triangles). Kept by content, as the
+    support's surfaces are.
+    """
+    key = (hash(support.mesh), np.asarray(T_ws, dtype=np.float64).tobytes(), heights, float(lift))
+    if key in _ABOVE:
+        return _ABOVE[key]
+    from labels import bvh_model
+
+    mesh = support.work_mesh
+    V = np.asarray(mesh.vertices) @ T_ws[:3, :3].T + T_ws[:3, 3]
+    top = V[mesh.faces][:, :, 2].max(axis=1)
+    parts = []
+    for h in heights:
+        faces = mesh.faces[top > h + lift / 2]
+        if len(faces) == 0:
+            parts.append(None)
+            continue
+        used, inverse = np.unique(faces, return_inverse=True)
+        part = trimesh.Trimesh(V[used], inverse.reshape(-1, 3), process=False)
+        parts.append(fcl.CollisionObject(bvh_model(part), fcl.Transform()))
+    if len(_ABOVE) >= 16:
+        _ABOVE.pop(next(iter(_ABOVE)))
+    _ABOVE[key] = parts
+    return parts
+
+
 class Placer:
     """Places objects one by one on a set of surfaces of a posed support.
 
@@ -108,10 +164,13 @@ class Placer:
         self.surfaces = surfaces
         self.options = options
         areas = np.array([s.area for s in surfaces])
-        self._surface_p = areas / areas.sum()
+        self._surface_cdf = _cdf(areas / areas.sum())
+        self._bounds = [s.polygon.bounds for s in surfaces]
+        self._pose_cdf: dict[int, np.ndarray] = {}
         self.manager = fcl.DynamicAABBTreeCollisionManager()
         self._objects: list[fcl.CollisionObject] = []
-        self._add(support, T_world_support)
+        self._support = fcl.CollisionObject(support.bvh, _fcl_transform(T_world_support))
+        self._above = _parts_above(support, T_world_support, tuple(s.height for s in surfaces), options.lift)
 
     def _add(self, asset: ObjectAsset, T: np.ndarray) -> None:
         obj = fcl.CollisionObject(asset.bvh, _fcl_transform(T))
@@ -119,17 +178,33 @@ class Placer:
         self.manager.registerObject(obj)
         self.manager.update()
 
-    def collides(self, asset: ObjectAsset, T: np.ndarray) -> bool:
-        """Whether ``asset`` at pose ``T`` touches anything placed so far (FCL)."""
+    def collides(self, asset: ObjectAsset, T: np.ndarray, surface: int | None = None) -> bool:
+        """Whether ``asset`` at pose ``T`` touches the support or anything placed so far (FCL).
+
+        Args:
+            surface: the surface the candidate rests on (its lowest point ``lift`` above it): the support is
+                then checked only against its triangles that reach above that height (:func:`_parts_above`),
+                with the same result as the whole support; None checks the whole support.
+        """
         obj = fcl.CollisionObject(asset.bvh, _fcl_transform(T))
+        # the part test holds when hull_vertices bound the BVH's mesh from below and the object is lifted
+        if surface is not None and asset.work_mesh is asset.mesh and self.options.lift > 0:
+            part = self._above[surface]
+            support_hit = part is not None and _collide(part, obj)
+        else:
+            support_hit = _collide(self._support, obj)
+        if support_hit:
+            return True
+        if not self._objects:
+            return False
         data = fcl.CollisionData()
         self.manager.collide(obj, data, fcl.defaultCollisionCallback)
         return bool(data.result.is_collision)
 
-    def _position(self, surface: SupportSurface, rng: np.random.Generator) -> np.ndarray:
-        poly = surface.polygon
+    def _position(self, k: int, rng: np.random.Generator) -> np.ndarray:
+        poly = self.surfaces[k].polygon
         if self.options.placement == "uniform":
-            x0, y0, x1, y1 = poly.bounds
+            x0, y0, x1, y1 = self._bounds[k]
             for _ in range(100):
                 p = rng.uniform([x0, y0], [x1, y1])
                 if shapely.contains_xy(poly, p[0], p[1]):
@@ -141,16 +216,19 @@ class Placer:
 
     def candidate(self, asset: ObjectAsset, rng: np.random.Generator) -> tuple[np.ndarray, int]:
         """Draw one candidate pose ``T_world_object (4, 4)`` and the index of its surface."""
-        k = int(rng.choice(len(self.surfaces), p=self._surface_p))
+        k = _draw(self._surface_cdf, rng)
         surface = self.surfaces[k]
         if self.options.orientation == "stable":
             poses, probs = asset.stable_poses
-            R = poses[int(rng.choice(len(probs), p=probs))].copy()
+            cdf = self._pose_cdf.get(id(asset))
+            if cdf is None:
+                cdf = self._pose_cdf[id(asset)] = _cdf(np.asarray(probs, dtype=np.float64))
+            R = poses[_draw(cdf, rng)].copy()
             R[:3, 3] = 0.0
         else:
             R = np.eye(4)
         T = yaw_matrix(rng.uniform(0.0, 2.0 * np.pi)) @ R
-        xy = self._position(surface, rng)
+        xy = self._position(k, rng)
         com = T[:3, :3] @ asset.com
         z_min = float((asset.hull_vertices @ T[:3, :3].T)[:, 2].min())
         T[:3, 3] = [xy[0] - com[0], xy[1] - com[1], surface.height + self.options.lift - z_min]
@@ -169,7 +247,7 @@ class Placer:
             if not shapely.contains_xy(self.surfaces[k].polygon, com[0], com[1]):
                 reasons["centre of mass off the surface"] += 1
                 continue
-            if self.collides(asset, T):
+            if self.collides(asset, T, k):
                 reasons["collision"] += 1
                 continue
             self._add(asset, T)

@@ -155,8 +155,7 @@ def make_scene(
         PlacementError: objects were asked for and none could be placed.
     """
     T_ws = np.eye(4) if T_world_support is None else np.asarray(T_world_support, dtype=np.float64)
-    world_mesh = support.mesh.copy().apply_transform(T_ws)
-    found = find_support_surfaces(world_mesh, **(support_kwargs or {}))
+    found = _support_surfaces(support, T_ws, support_kwargs or {})
     surfaces = select_surfaces(found, min_free_height=min_free_height, where=support.source)
     placer = Placer(support, T_ws, surfaces, options)
     scene = Scene([SceneObject(support.name, support, T_ws, is_support=True)], surfaces, seed)
@@ -175,6 +174,25 @@ def make_scene(
         reasons = "; ".join(str(f) for f in scene.failures[:3])
         raise PlacementError(f"{support.source}: none of {len(objects)} objects could be placed ({reasons})")
     return scene
+
+
+#: Support surfaces found, by (the support mesh's content hash, its pose, the options): a few supports' worth.
+_SURFACES: dict = {}
+_SURFACES_KEPT = 16
+
+
+def _support_surfaces(support: ObjectAsset, T_ws: np.ndarray, kwargs: dict) -> list[SupportSurface]:
+    """:func:`find_support_surfaces` of the support mesh posed by ``T_ws``, kept by the mesh's content hash
+    (trimesh's ``hash(mesh)``, which changes with its data), the pose and the options: scenes on one support
+    find its surfaces once. The surfaces are read-only records, shared by those scenes."""
+    key = (hash(support.mesh), np.asarray(T_ws, dtype=np.float64).tobytes(), tuple(sorted(kwargs.items())))
+    found = _SURFACES.get(key)
+    if found is None:
+        found = tuple(find_support_surfaces(support.mesh.copy().apply_transform(T_ws), **kwargs))
+        if len(_SURFACES) >= _SURFACES_KEPT:
+            _SURFACES.pop(next(iter(_SURFACES)))
+        _SURFACES[key] = found
+    return list(found)
 
 
 def add_scene_grasps(
