@@ -88,3 +88,32 @@ def test_object_larger_than_every_surface_is_reported(table_asset):
     scene = make_scene(table_asset, [big, small], rng=np.random.default_rng(0))
     assert [o.asset for o in scene.placed] == [small]
     assert len(scene.failures) == 1 and "box_0" in str(scene.failures[0])
+
+
+def test_support_checked_by_its_parts_above_a_surface_answers_as_the_whole_support():
+    """The placer checks a candidate against the support's triangles above its surface only: on a shelf
+    (a top over a lower board, both surfaces used) every candidate, colliding or not, gets the answer the whole
+    support gives."""
+    from scenegen.placement import Placer
+
+    top = trimesh.creation.box(extents=[0.6, 0.4, 0.02])
+    top.apply_translation([0, 0, 0.3])
+    board = trimesh.creation.box(extents=[0.6, 0.4, 0.02])
+    legs = [trimesh.creation.box(extents=[0.03, 0.03, 0.3]) for _ in range(4)]
+    for leg, (x, y) in zip(legs, [(-0.28, -0.18), (0.28, -0.18), (-0.28, 0.18), (0.28, 0.18)]):
+        leg.apply_translation([x, y, 0.15])
+    shelf = trimesh.util.concatenate([top, board, *legs])
+    support = ObjectAsset(mesh=shelf, name="shelf", source="test:shelf")
+    surfaces = select_surfaces(find_support_surfaces(shelf, clearance=0.0), min_free_height=0.05)
+    assert len(surfaces) == 2
+    mug = demo_asset("mug")
+    rng = np.random.default_rng(0)
+    answers = []
+    for options in (PlacementOptions(placement="uniform", gaussian_std=0.3), PlacementOptions(gaussian_std=0.3, orientation="upright")):
+        placer = Placer(support, np.eye(4), surfaces, options)
+        for _ in range(300):
+            T, k = placer.candidate(mug, rng)  # resting lift above surface k, anywhere on it (legs included)
+            by_parts, whole = placer.collides(mug, T, k), placer.collides(mug, T)
+            answers.append(whole)
+            assert by_parts == whole, (k, T)
+    assert 0 < sum(answers) < len(answers), sum(answers)  # both answers occur
