@@ -463,35 +463,6 @@ def _render_scene(args) -> int:
     return 0
 
 
-@dataclasses.dataclass
-class _LabelJob:
-    """One grasp file to label: the file, its object, and the indices of the grasps still to label."""
-
-    path: Path
-    grasp_file: object
-    asset: object
-    todo: np.ndarray
-
-
-def _label_job(asset, grasp_file, path: Path, *, relabel: bool) -> _LabelJob:
-    """Prepare the simulator's quality arrays of ``grasp_file`` (unknown = -1 or NaN) and find what is left."""
-    from sim import FLOAT_QUALITY_KEYS, QUALITY_KEYS, SOURCE
-
-    g = grasp_file.grasps
-    n = len(g)
-    q = g.qualities.setdefault(SOURCE, {})
-
-    def unknown(k):
-        return np.full(n, np.nan) if k in FLOAT_QUALITY_KEYS else np.full(n, -1, np.int64)
-
-    if "object_in_gripper" not in q or relabel:
-        for k in QUALITY_KEYS:
-            q[k] = unknown(k)
-    for k in QUALITY_KEYS:  # a file labelled by an older version may lack a newer array
-        q.setdefault(k, unknown(k))
-    return _LabelJob(path, grasp_file, asset, np.flatnonzero(np.asarray(q["object_in_gripper"]) < 0))
-
-
 def _check_device_flag(device: str) -> None:
     """The simulator's device, checked once before any work: a one-line error naming the flag."""
     from sim.shake import check_device
@@ -533,70 +504,25 @@ def _calibrate(args) -> int:
     return 2 if ref.skipped else 0
 
 
-def _label(jobs: list[_LabelJob], *, device: str, workers=None, chunk: int | None = None, trials: int | None = None,
-           calibration=None) -> int:
-    """Fill the simulator's qualities of every job's file chunk by chunk, saving atomically after each chunk
-    (only the simulator's own group is rewritten; the file's other datasets stay as they are), under one
-    progress bar; one line per file. A file that fails is reported and the others go on. Returns the exit code."""
+def _label(jobs, **kwargs) -> int:
+    """Run :func:`scenegen.labelling.label_files` under one progress bar, printing its lines; the exit code."""
     from tqdm import tqdm
 
-    from labels import update_qualities
-    from sim import QUALITY_KEYS, SOURCE, ShakeConfig, agreement, shake
-    from sim.calibration import SOURCE as CALIBRATED
+    from scenegen.labelling import label_files
 
-    config = ShakeConfig() if trials is None else ShakeConfig(trials=trials)
-    chunk = chunk or (512 if device == "cpu" else 4096)
-    failed = 0
     with tqdm(total=sum(len(j.todo) for j in jobs), desc="shake", unit="grasp", disable=None) as bar:
-        for j in jobs:
-            g = j.grasp_file.grasps
-            q = g.qualities[SOURCE]
-            if len(j.todo) == 0:
-                bar.write(f"{j.path}: all {len(g)} grasps already labelled (use --relabel)")
-                if calibration is None:
-                    continue  # with a calibration, the labelled file still gets its calibrated labels
-            t0 = time.perf_counter()
-            try:
-                for s in range(0, len(j.todo), chunk):
-                    idx = j.todo[s : s + chunk]
-                    out = shake(j.asset, g.transforms[idx], config=config, device=device, workers=workers)
-                    for k in QUALITY_KEYS:
-                        q[k][idx] = out[k]
-                    update_qualities(j.path, SOURCE, q)  # atomic; a rerun resumes from the unlabelled grasps
-                    bar.update(len(idx))
-            except (ValueError, OSError, RuntimeError) as e:
-                failed += 1
-                msg = str(e) if str(j.path) in str(e) else f"{j.path}: {e}"
-                bar.write(f"scenegen: error: {msg}", file=sys.stderr)
-                continue
-            if calibration is not None:
-                from scenegen.calibrate import apply_calibration
-
-                cq = apply_calibration(calibration, j.asset, g.transforms, sim_qualities=q)
-                g.qualities[CALIBRATED] = cq
-                update_qualities(j.path, CALIBRATED, cq)
-            ok = np.asarray(q["object_in_gripper"]) > 0
-            runs = f"; mean success_fraction over {config.trials} runs {np.nanmean(q['success_fraction']):.3f}" if config.trials > 1 else ""
-            text = f"labelled {len(j.todo)} grasps of {j.path} in {time.perf_counter() - t0:.1f} s: {ok.mean():.3f} succeed (source {SOURCE!r}){runs}"
-            for other, metrics in g.qualities.items():  # e.g. ACRONYM's FleX labels: how far to trust ours here
-                if other != SOURCE and "object_in_gripper" in metrics:
-                    a = agreement(q["object_in_gripper"], metrics["object_in_gripper"])
-                    text += f"; against {other!r} (success = positive) on {a.summary()}"
-            if calibration is not None:
-                cal = g.qualities[CALIBRATED]["object_in_gripper"]
-                text += f"; calibrated: {np.mean(cal):.3f} succeed"
-                for other, metrics in g.qualities.items():
-                    if other not in (SOURCE, CALIBRATED) and "object_in_gripper" in metrics:
-                        text += f", against {other!r} on {agreement(cal, metrics['object_in_gripper']).summary()}"
-            bar.write(text)
-    if failed:
-        print(f"scenegen: {failed} of {len(jobs)} grasp files failed (reported above); the others are labelled", file=sys.stderr)
+        report = label_files(jobs, progress=bar.update, line=bar.write, **kwargs)
+    for msg in report.errors:
+        print(f"scenegen: error: {msg}", file=sys.stderr)
+    if report.errors:
+        print(f"scenegen: {len(report.errors)} of {len(jobs)} grasp files failed (reported above); the others are labelled", file=sys.stderr)
         return 2
     return 0
 
 
 def _label_grasps(args) -> int:
     from labels import read_grasp_file
+    from scenegen.labelling import label_job
     from scenegen.sources import ObjectOptions, expand_sources
 
     _check_device_flag(args.device)
@@ -617,7 +543,7 @@ def _label_grasps(args) -> int:
             print(f"scenegen: error: {e}", file=sys.stderr)
             failed += 1
             continue
-        jobs.append(_label_job(asset, gf, path, relabel=args.relabel))
+        jobs.append(label_job(asset, gf, path, relabel=args.relabel))
     code = _label(jobs, device=args.device, workers=args.workers, chunk=args.chunk, trials=args.trials, calibration=calibration)
     if failed:
         print(f"scenegen: {failed} of {len(paths)} grasp files could not be read (reported above)", file=sys.stderr)
@@ -647,7 +573,9 @@ def _sample_grasps(args) -> int:
     write_grasp_file(out, gf)
     print(f"wrote {len(grasps)} grasps of {args.mesh} (scale {asset.scale:.6g}) to {out} in {time.perf_counter() - t0:.2f} s")
     if args.label:
-        return _label([_label_job(asset, gf, out, relabel=True)], device=args.device)
+        from scenegen.labelling import label_job
+
+        return _label([label_job(asset, gf, out, relabel=True)], device=args.device)
     return 0
 
 

@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("labels", "render", "sim", "scenegen", "viewer")
 LOWER = {"scenegen", "scenegen.errors", "scenegen.assets", "scenegen.demo", "scenegen.sources", "scenegen.support",
          "scenegen.placement", "scenegen.scene", "scenegen.scene_io", "scenegen.view_files", "scenegen.dataset_files"}
-UPPER = {"scenegen.pipeline", "scenegen.calibrate", "scenegen.seeds", "scenegen.dataset", "scenegen.views", "scenegen.cgn", "scenegen.stats",
+UPPER = {"scenegen.pipeline", "scenegen.calibrate", "scenegen.labelling", "scenegen.seeds", "scenegen.dataset", "scenegen.views", "scenegen.cgn", "scenegen.stats",
          "scenegen.executors", "scenegen.cli"}
 
 
