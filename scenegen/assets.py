@@ -204,6 +204,11 @@ def signed_volume(mesh: trimesh.Trimesh) -> float:
     return float(np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6.0)
 
 
+#: Largest vertex coordinate a mesh file may hold (file units): trimesh merges vertices on a 1e-8 grid in int64,
+#: which overflows beyond about 9e10; an object 1e9 units across is no object in any unit (1000 km in mm).
+MAX_COORDINATE = 1e9
+
+
 def check_mesh(mesh: trimesh.Trimesh, *, where: str, keep_largest: bool = False, repair: bool = False) -> trimesh.Trimesh:
     """Check a mesh and return it (possibly its largest body or a repaired copy).
 
@@ -217,6 +222,12 @@ def check_mesh(mesh: trimesh.Trimesh, *, where: str, keep_largest: bool = False,
         raise MeshError(f"{where}: the mesh is empty (no faces)")
     if not np.isfinite(mesh.vertices).all():
         raise MeshError(f"{where}: the mesh has NaN or infinite vertex coordinates")
+    biggest = float(np.abs(mesh.vertices).max())
+    if biggest > MAX_COORDINATE:
+        raise MeshError(
+            f"{where}: vertex coordinates reach {biggest:.3g} file units (at most {MAX_COORDINATE:.0e}): no object "
+            "is that large in any unit, and its vertices cannot be merged at that magnitude; rescale the file"
+        )
     mesh = mesh.copy()
     mesh.process(validate=False)
     # textured exports repeat a vertex along UV and normal seams: one position is one vertex, whatever its

@@ -64,7 +64,9 @@ def _add_object_options(p: argparse.ArgumentParser) -> None:
     s.add_argument("--object-scale", type=_positive(), metavar="F", help="scale factor applied to object meshes")
     s.add_argument("--object-size", type=_positive(), metavar="METRES", help="longest bounding-box side of each object")
     s.add_argument("--random-size", action="store_true", help="longest side uniform in [0.06, 0.35] m (the paper's rule)")
-    g.add_argument("--repair", action="store_true", help="make non-watertight meshes watertight (hole filling, else voxel remeshing)")
+    g.add_argument("--repair", action="store_true", help="make non-watertight meshes watertight: hole filling where the patch stays within 2%% of the input's "
+                   "size, else voxel remeshing, which turns an open surface into a thin closed wall (an open-topped "
+                   "cylinder becomes a cup, not a capped can; cap a container in the file to get a can)")
     g.add_argument("--keep-largest", action="store_true", help="keep the largest connected component instead of refusing")
     g.add_argument("--mesh-root", metavar="DIR", help="root that ACRONYM object/file paths are relative to")
 
@@ -602,6 +604,10 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``scenegen`` command."""
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    # numpy's and the libraries' RuntimeWarnings (overflow, invalid casts on degenerate input) go to the log, shown
+    # with -v only: what a user reads is the one-line error or the result, never a warning line before it
+    logging.captureWarnings(True)
+    logging.getLogger("py.warnings").setLevel(logging.DEBUG if args.verbose else logging.ERROR)
     handlers = {
         "make-scene": _make_scene,
         "sample-grasps": _sample_grasps,

@@ -418,3 +418,12 @@ def test_a_dataset_with_some_failed_scenes_exits_1_and_says_where_they_are_liste
     assert 0 < n < 6 and len(manifest["done"]) == 6 - n
     assert r.returncode == 1, r.stderr
     assert f"{n} of 6 scenes failed" in r.stderr and str(out / "manifest.json") in r.stderr and "Traceback" not in r.stderr
+
+
+def test_a_mesh_of_astronomical_size_is_one_line_without_warnings(tmp_path):
+    huge = tmp_path / "huge.obj"
+    trimesh.creation.box(extents=[1e30] * 3).export(huge)
+    r = run("make-scene", "--objects", str(huge), "--out", str(tmp_path / "s.h5"))
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr  # no RuntimeWarning lines before it
+    assert str(huge) in r.stderr and "vertex coordinates reach" in r.stderr and "connected components" not in r.stderr
+    assert not (tmp_path / "s.h5").exists()
