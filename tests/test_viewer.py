@@ -256,10 +256,10 @@ def test_served_page_a_person_reads(table_mugs_path, browser):
         assert v.label_boxes["collided"].value is False and not any(label == "collided" for _, label in v._grasp_nodes)
         for grp in content.grasps:
             shown = v.shown(grp)
-            assert 0 < len(shown) <= 12 and (grp.labels[shown] != "collided").all()
             free = np.flatnonzero(grp.labels != "collided")
-            # spread, not the first N: the markers reach past the first 12 free grasps
-            assert shown.max() > free[min(11, len(free) - 1)]
+            assert len(shown) == min(12, len(free)) and (grp.labels[shown] != "collided").all()
+            if len(free) > 12:  # spread, not the first N: the markers reach past the first 12 free grasps
+                assert shown.max() > free[11]
         page = browser.new_page(viewport={"width": 1280, "height": 800})
         elapsed, fig, text = _look(page, v.url, colors, panel=True, name="served_table_mugs")
         page.close()
