@@ -3,7 +3,8 @@
 Runs, as separate processes so that each starts cold the way a user's command does: command latency
 (``bench_cli.py``), scene building (``bench_scene.py``), grasp sampling (``bench_sampling.py``), culling
 (``bench_cull.py``), rendering (``bench_render.py``), the shake simulator (``bench_shake.py``), dataset
-scenes/min (``bench_dataset.py``) and the labels against FleX (``bench_calibrate.py``). Each script prints its
+scenes/min (``bench_dataset.py``), the manifest journal (``bench_manifest.py``), the viewer
+(``bench_viewer.py``) and the labels against FleX (``bench_calibrate.py``). Each script prints its
 figure and its reference (a naive implementation or another tool, measured in the same run). ``--quick`` runs
 the smaller workloads (fewer grasps and scenes). Ends with each script's wall time.
 
@@ -30,6 +31,8 @@ def plan(quick: bool) -> list[tuple[str, list[str]]]:
         ("rendering", ["bench_render.py"]),
         ("shake simulator", ["bench_shake.py"] + (["--num", "200"] if quick else [])),
         ("dataset", ["bench_dataset.py", "--scenes", "20" if quick else "200"]),
+        ("dataset manifest", ["bench_manifest.py", "--max", "100000" if quick else "1000000"]),
+        ("viewer", ["bench_viewer.py"]),
         ("labels against FleX", ["bench_calibrate.py", "--half", "check", "--quiet", "--num", "100" if quick else "300"]),
     ]
 
