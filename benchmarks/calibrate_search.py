@@ -25,15 +25,17 @@ HERE = Path(__file__).resolve().parent
 
 
 def space(trial) -> dict:
-    """One candidate: the FleX-protocol switches and the constants, with the ranges searched."""
+    """One candidate: the FleX-protocol switches and the constants, with the ranges searched (``close_speed``
+    down to FleX's 0.02 m/s and ``contact_depth`` down to 30 micrometres since the 65th candidate: the best so
+    far sat on the old lower bounds, 0.05 m/s and 0.1 mm)."""
     c = {
         "squeeze": trial.suggest_categorical("squeeze", ["until_grip", "motor"]),
         "rotation_amplitude": trial.suggest_float("rotation_amplitude", 0.05, 1.0),
         "shake_amplitude": trial.suggest_float("shake_amplitude", 0.005, 0.06),
         "shake_frequency": trial.suggest_float("shake_frequency", 1.0, 5.0),
         "finger_edge_radius": trial.suggest_float("finger_edge_radius", 0.001, 0.006),
-        "close_speed": trial.suggest_float("close_speed", 0.05, 0.4, log=True),
-        "contact_depth": trial.suggest_float("contact_depth", 1e-4, 1e-3, log=True),
+        "close_speed": trial.suggest_float("close_speed", 0.015, 0.4, log=True),
+        "contact_depth": trial.suggest_float("contact_depth", 3e-5, 1e-3, log=True),
         "contact_friction": trial.suggest_float("contact_friction", 0.5, 7.0, log=True),
         "finger_margin": trial.suggest_float("finger_margin", 0.0, 0.002),
     }
@@ -115,8 +117,8 @@ def _distributions(params: dict) -> dict:
         "shake_amplitude": D.FloatDistribution(0.005, 0.06),
         "shake_frequency": D.FloatDistribution(1.0, 5.0),
         "finger_edge_radius": D.FloatDistribution(0.001, 0.006),
-        "close_speed": D.FloatDistribution(0.05, 0.4, log=True),
-        "contact_depth": D.FloatDistribution(1e-4, 1e-3, log=True),
+        "close_speed": D.FloatDistribution(0.015, 0.4, log=True),
+        "contact_depth": D.FloatDistribution(3e-5, 1e-3, log=True),
         "contact_friction": D.FloatDistribution(0.5, 7.0, log=True),
         "finger_margin": D.FloatDistribution(0.0, 0.002),
         "grip": D.CategoricalDistribution(["newtons", "per_kg"]),
