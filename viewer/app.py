@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from viewer.content import LABEL_COLORS, LABELS, GraspGroup, ViewCatalog, ViewContent
+from viewer.content import DETAILED_SCENES, LABEL_COLORS, LABELS, GraspGroup, ViewCatalog, ViewContent
 
 __all__ = ["ViewerOptions", "Viewer", "export_html", "export_pages", "spread_subset"]
 
@@ -24,8 +24,8 @@ log = logging.getLogger(__name__)
 
 #: Labels drawn when a viewer opens: the collision-free grasps ("collided" is one click away).
 DEFAULT_LABELS = ("success", "failure", "unknown")
-#: The picker lists at most this many scenes of a dataset (``--scene`` opens any).
-MAX_PICKER = 2000
+#: The picker lists at most this many scenes of a dataset (``--scene`` opens any): those with details.
+MAX_PICKER = DETAILED_SCENES
 
 
 @dataclass(frozen=True)

@@ -150,6 +150,10 @@ def content_from_path(path: str | os.PathLike[str], *, mesh_root: str | None = N
     return ViewContent(f"mesh {path.name}", [MeshItem(path.stem, mesh, np.eye(4), OBJECT_COLORS[0])])
 
 
+#: A dataset's first this many scenes get their seed and labelled share read for the picker (one file each).
+DETAILED_SCENES = 2000
+
+
 @dataclass(frozen=True)
 class SceneEntry:
     """One scene a viewer can show, with what its picker says about it.
@@ -252,10 +256,12 @@ def catalog_from_path(path: str | os.PathLike[str], *, mesh_root: str | None = N
                 raise ViewerError(f"{path}: a dataset with no finished scene yet")
             done = ds.manifest.done
             entries = []
-            for name in ds.names:
+            for k, name in enumerate(ds.names):
                 f = path / "scenes" / name / "scene.h5"
-                seed = _scene_seed(f)
-                entries.append(SceneEntry(name, f, seed, done[name].get("objects"), _labelled_fraction(f)))
+                if k < DETAILED_SCENES:  # each reads its file: a large dataset's later scenes are listed by name only
+                    entries.append(SceneEntry(name, f, _scene_seed(f), done[name].get("objects"), _labelled_fraction(f)))
+                else:
+                    entries.append(SceneEntry(name, f, None, done[name].get("objects")))
             return ViewCatalog(f"dataset {path.name}", tuple(entries), mesh_root, dataset=True)
         if (path / "scene.h5").is_file():
             f = path / "scene.h5"
