@@ -10,7 +10,9 @@ majority-label baseline, for
 - ``sim``: the simulator's own label (``--trials`` runs, the vote);
 - ``geometry``: a calibration model on the geometric features alone, fitted on the other half;
 - ``calibrated``: a calibration model on the features and the simulator's outcomes, fitted on the other half
-  (what ``scenegen calibrate --sim`` makes).
+  (what ``scenegen calibrate --sim`` makes);
+- ``FleX's neighbours (oracle)``: not a labeller but the ceiling of one: the vote of FleX's own labels on the 5
+  nearest other grasps of the same object (:func:`neighbour_vote`); it reads the judged object's labels.
 Speeds: the simulator's grasps/s (2 processes), and the calibration's (features + model) grasps/s.
 
     python benchmarks/bench_calibrate.py [FILES or FOLDERS ...] [--num 200] [--half check|fit|all]
@@ -60,6 +62,15 @@ def grasp_files(sources: list[str | Path]) -> list[Path]:
     return out
 
 
+#: ShakeConfig fields added after the cache's key was defined: left out of the key while at their defaults, so
+#: outcomes cached before they existed stay valid.
+_LATER_FIELDS = {"rotation_pivot": None}
+
+
+def _cache_fields(config: ShakeConfig) -> dict:
+    return {k: v for k, v in dataclasses.asdict(config).items() if not (k in _LATER_FIELDS and v == _LATER_FIELDS[k])}
+
+
 def label_file(path: Path, mesh_root: str | None, num: int, config: ShakeConfig, device: str = "cpu", cache: str | None = None) -> dict:
     """``num`` grasps of one file (a fixed permutation of its grasps): FleX's labels, the simulator's qualities
     and the geometric features, with the time each took."""
@@ -74,7 +85,7 @@ def label_file(path: Path, mesh_root: str | None, num: int, config: ShakeConfig,
     t0 = time.perf_counter()
     feats = grasp_features(asset.work_mesh, T, panda(), mass=asset.mass, com=asset.com, inertia=asset.inertia)
     t_feat = time.perf_counter() - t0
-    key = hashlib.sha256(json.dumps([path.name, num, device, dataclasses.asdict(config)], sort_keys=True).encode()).hexdigest()[:16]
+    key = hashlib.sha256(json.dumps([path.name, num, device, _cache_fields(config)], sort_keys=True).encode()).hexdigest()[:16]
     cached = Path(cache) / f"{path.stem}_{key}.npz" if cache else None
     if cached is not None and cached.exists():
         z = np.load(cached)
@@ -89,6 +100,7 @@ def label_file(path: Path, mesh_root: str | None, num: int, config: ShakeConfig,
             cached.parent.mkdir(parents=True, exist_ok=True)
             np.savez(cached, seconds=t_sim, **q)
     return {
+        "neighbours": neighbour_vote(gf.grasps.transforms, np.asarray(flex["object_in_gripper"]) > 0, idx).tolist(),
         "ours": (q["object_in_gripper"] > 0).tolist(),
         "flex": (np.asarray(flex["object_in_gripper"])[idx] > 0).tolist(),
         "fraction": q["success_fraction"].tolist(),
@@ -99,6 +111,22 @@ def label_file(path: Path, mesh_root: str | None, num: int, config: ShakeConfig,
         "cached": was_cached,
         "feature_seconds": t_feat,
     }
+
+
+def neighbour_vote(transforms: np.ndarray, labels: np.ndarray, idx: np.ndarray, k: int = 5) -> np.ndarray:
+    """An oracle, the ceiling of what a smooth function of the grasp can reach: for each grasp ``idx``, the
+    majority of FleX's labels on the ``k`` nearest *other* grasps of the same object, in a pose distance (the
+    grasp centre in metres, plus the approach and closing axes weighted by 2 cm; the closing axis's sign
+    folded). It reads the reference labels of the very object it is judged on, so no labeller can use it."""
+    from scipy.spatial import cKDTree
+
+    T = np.asarray(transforms, dtype=np.float64)
+    centre = T[:, :3, 3] + 0.1034 * T[:, :3, 2]  # the Panda's grasp centre, 10.34 cm along the approach
+    x = T[:, :3, 0]
+    x = x * np.sign(x[np.arange(len(x)), np.abs(x).argmax(axis=1)])[:, None]
+    d = np.hstack([centre, 0.02 * T[:, :3, 2], 0.02 * x])
+    _, nn = cKDTree(d).query(d[idx], k=k + 1)
+    return labels[nn[:, 1:]].mean(axis=1) > 0.5
 
 
 def figures(ours: np.ndarray, ref: np.ndarray) -> dict:
@@ -112,7 +140,7 @@ def figures(ours: np.ndarray, ref: np.ndarray) -> dict:
 
 
 def line(name: str, f: dict, extra: str = "") -> str:
-    return (f"{name:<34} n {f['n']:5d}  P {f['precision']:.3f}  R {f['recall']:.3f}  F1 {f['f1']:.3f}  "
+    return (f"{name:<46} n {f['n']:5d}  P {f['precision']:.3f}  R {f['recall']:.3f}  F1 {f['f1']:.3f}  "
             f"acc {f['accuracy']:.3f} (majority {f['majority']:.3f})  success FleX {f['flex_success']:.3f} "
             f"ours {f['our_success']:.3f}{extra}")
 
@@ -227,7 +255,7 @@ def main() -> None:
                 print(line(f"  {f.stem[:32]}", figures(np.array(r["ours"]), np.array(r["flex"])), f"  {len(r['ours']) / r['seconds']:.1f} grasps/s"))
         ref = _stack(results, mine, "flex")
         cats = np.concatenate([[cat_of[f]] * len(results[f]["flex"]) for f in mine])
-        labellers = {"sim": _stack(results, mine, "ours")}
+        labellers = {"sim": _stack(results, mine, "ours"), "FleX's neighbours (oracle)": _stack(results, mine, "neighbours")}
         fitted = model_figures(results, other, mine, cats) if models and other else {}
         labellers.update({k: v["labels"] for k, v in fitted.items()})
         rep: dict = {}

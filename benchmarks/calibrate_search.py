@@ -39,6 +39,8 @@ def space(trial) -> dict:
         "contact_friction": trial.suggest_float("contact_friction", 0.5, 7.0, log=True),
         "finger_margin": trial.suggest_float("finger_margin", 0.0, 0.002),
     }
+    if trial.suggest_categorical("pivot", ["grasp_centre", "hand_origin"]) == "hand_origin":
+        c["rotation_pivot"] = 0.0  # FleX's Grasping scene: the hand's base joint turns about its own origin
     if trial.suggest_categorical("grip", ["newtons", "per_kg"]) == "newtons":
         c["grip_force"] = trial.suggest_float("grip_force", 0.3, 10.0, log=True)
         c["max_grip_acceleration"] = trial.suggest_float("max_grip_acceleration", 100.0, 1000.0, log=True)
@@ -122,6 +124,7 @@ def _distributions(params: dict) -> dict:
         "contact_friction": D.FloatDistribution(0.5, 7.0, log=True),
         "finger_margin": D.FloatDistribution(0.0, 0.002),
         "grip": D.CategoricalDistribution(["newtons", "per_kg"]),
+        "pivot": D.CategoricalDistribution(["grasp_centre", "hand_origin"]),
         "grip_force": D.FloatDistribution(0.3, 10.0, log=True),
         "max_grip_acceleration": D.FloatDistribution(100.0, 1000.0, log=True),
         "grip_acceleration": D.FloatDistribution(10.0, 300.0, log=True),

@@ -20,7 +20,7 @@ from labels.raycast import RayCaster
 __all__ = ["FEATURES_VERSION", "FEATURE_NAMES", "PAD_RAYS", "grasp_features"]
 
 #: Version of the feature definitions below; a calibration model records the version it was fitted with.
-FEATURES_VERSION = 1
+FEATURES_VERSION = 2
 
 #: Ray grid on each pad: rows along the finger (z) and columns across the pad (y).
 PAD_RAYS = (9, 5)
@@ -38,6 +38,9 @@ _SIDE = [
     "patch_y_spread",  # std across the pad of the 3 mm patch's rays (m)
     "y",  # |y| of the nearest hit: offset across the pad (m)
     *[f"row{r}" for r in range(PAD_RAYS[0])],
+    *[f"ray{r}_{c}" for r in range(PAD_RAYS[0]) for c in range(PAD_RAYS[1])],  # each ray's hit beyond the
+    # pad's nearest (m; the aperture where it meets nothing): the shape the pad closes on, row r along the
+    # finger (palm to tip), column c across the pad (version 2)
     "slope_z",  # the surface's slope along the finger at the nearest hit (see _slope)
     "normal_z",  # approach-axis component of the surface normal at the nearest hit (gripper frame)
     "normal_y",  # |pad-width component| of it
@@ -126,6 +129,7 @@ def _side(t: np.ndarray, normal_x: np.ndarray, normals_g: np.ndarray, grid: np.n
         "_n3": (p3[:, :, None] * normals_g).sum(axis=1) / n3[:, None],
         "slope_z": _slope(tt, k, gap),
         **_rows(tt, gap),
+        **_rays(tt, gap, none),
         "_c1": np.column_stack([(p1 * y).sum(axis=1), (p1 * z).sum(axis=1)]) / np.maximum(p1.sum(axis=1), 1)[:, None],
         "_any": any_hit,
     }
@@ -137,6 +141,14 @@ def _rows(tt: np.ndarray, gap: np.ndarray) -> dict[str, np.ndarray]:
     row_min = tt.reshape(len(tt), PAD_RAYS[0], PAD_RAYS[1]).min(axis=2)
     rel = np.where(np.isfinite(row_min), row_min - gap[:, None], 0.02)
     return {f"row{r}": rel[:, r] for r in range(PAD_RAYS[0])}
+
+
+def _rays(tt: np.ndarray, gap: np.ndarray, aperture: float) -> dict[str, np.ndarray]:
+    """Per ray of the pad's grid, its hit beyond the pad's nearest (m); the aperture less that nearest where it
+    meets nothing."""
+    rel = np.minimum(tt, aperture) - gap[:, None]
+    nz, ny = PAD_RAYS
+    return {f"ray{r}_{c}": rel[:, r * ny + c] for r in range(nz) for c in range(ny)}
 
 
 def _slope(tt: np.ndarray, k: np.ndarray, gap: np.ndarray) -> np.ndarray:

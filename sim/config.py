@@ -95,6 +95,10 @@ class ShakeConfig:
             knife, which FleX holds 0.9-0.99 of, so the default is 1 mm.
         contact_friction: if set, the Coulomb coefficient of every finger and palm contact instead of the
             object's friction (FleX's scene: 1.0 on the object, 7.0 on the gripper's shapes).
+        rotation_pivot: where the rotation phase's axis (parallel to gripper x) crosses the approach axis,
+            as a distance from the hand frame's origin along it (m); None (default): the grasp centre
+            (``Gripper.tcp_depth``). FleX's Grasping scene rotates the hand's base joint about its own
+            origin (0), so the object swings on an arc about an axis behind the palm.
     """
 
     dt: float = 1e-3
@@ -130,6 +134,7 @@ class ShakeConfig:
     success_test: Literal["touch", "opening"] = "touch"
     success_min_opening: float = 0.001
     contact_friction: float | None = None
+    rotation_pivot: float | None = None
 
     def __post_init__(self) -> None:
         if self.squeeze not in ("until_grip", "motor"):
@@ -137,7 +142,7 @@ class ShakeConfig:
         if self.success_test not in ("touch", "opening"):
             raise ValueError(f"ShakeConfig.success_test must be 'touch' or 'opening', got {self.success_test!r}")
         for k, v in asdict(self).items():
-            if k in ("seed", "finger_tip_inset", "finger_margin", "finger_edge_radius", "squeeze", "success_test") or (
+            if k in ("seed", "finger_tip_inset", "finger_margin", "finger_edge_radius", "squeeze", "success_test", "rotation_pivot") or (
                 k in ("grip_force", "contact_friction") and v is None
             ):
                 continue

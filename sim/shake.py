@@ -163,7 +163,7 @@ def _run(
         hand.finger_size = wp.vec3(*gripper.finger_size)
         hand.finger_z = wp.vec2(gripper.finger_z[0], gripper.finger_z[1] - config.finger_tip_inset)
         hand.open_width = float(gripper.max_aperture)
-        hand.pivot = wp.vec3(0.0, 0.0, gripper.tcp_depth)
+        hand.pivot = wp.vec3(0.0, 0.0, gripper.tcp_depth if config.rotation_pivot is None else config.rotation_pivot)
         body = _kernels.Body()
         body.mass = float(mass)
         body.inertia_body = wp.mat33(*np.asarray(inertia, dtype=np.float32).reshape(-1))
