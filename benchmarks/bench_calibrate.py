@@ -4,7 +4,7 @@ calibrated labels (geometry + simulator), beside the majority baseline, with gra
 Every grasp file given (files or folders; default: the FleX calibration set in ../shared/flex and the ACRONYM
 sample's Mug in ../shared/acronym) gets a fixed subsample of ``--num`` grasps labelled by our Warp simulator,
 and their geometric features computed (:mod:`labels.features`). The files are split in two halves by a fixed
-rule on the object id (:func:`scenegen.calibrate.split_half`). Printed, per category and pooled, for the judged
+rule on the object id (:func:`scenegen.app.calibrate.split_half`). Printed, per category and pooled, for the judged
 half (``--half``, default ``check``): precision, recall, accuracy against FleX's ``object_in_gripper`` and the
 majority-label baseline, for
 - ``sim``: the simulator's own label (``--trials`` runs, the vote);
@@ -41,7 +41,7 @@ from _common import ROOT
 from labels import GraspFileError, load_grasps, panda
 from labels.features import grasp_features
 from scenegen import load_asset
-from scenegen.calibrate import category_of, split_half
+from scenegen.app.calibrate import category_of, split_half
 from scenegen.errors import MeshError
 from sim import ShakeConfig, agreement, shake
 from sim.calibration import SIM_INPUTS, fit_calibration, model_inputs
@@ -185,7 +185,7 @@ def model_figures(results: dict, train: list[Path], judged: list[Path], cats: di
 def apply_speed(model, path: Path, mesh_root: str | None, repeats: int = 3) -> tuple[int, float]:
     """Grasps/s of a geometry-only model applied to every grasp of one file in this process (ray caster,
     features, model; the median of ``repeats``), the way label-grasps applies it."""
-    from scenegen.calibrate import apply_calibration
+    from scenegen.app.calibrate import apply_calibration
 
     gf = load_grasps(path)
     asset = load_asset(path, mesh_root=mesh_root)

@@ -1,7 +1,7 @@
 """Command latency as a user sees it: the wall time of each subcommand's typical call, from a cold and from a
 warm cache, and the part of it spent importing.
 
-Each call runs as its own process (``python -m scenegen.cli ...``). "cold" runs with an empty cache folder
+Each call runs as its own process (``python -m scenegen.app.cli ...``). "cold" runs with an empty cache folder
 (``SCENEGEN_CACHE_DIR`` set to a new temporary folder: the hand pieces' tables and the stable poses are
 computed, as on the first call after install), "warm" with the cache the cold run filled; each is the median of
 ``--repeats`` runs. Import time is what ``python -X importtime`` reports for the top-level imports of a warm
@@ -45,7 +45,7 @@ def calls(work: Path) -> list[tuple[str, list[str]]]:
 
 def wall(args: list[str], env: dict, extra: list[str] = ()) -> tuple[float, str, str]:
     t0 = time.perf_counter()
-    r = subprocess.run([sys.executable, *extra, "-m", "scenegen.cli", *args], env=env, capture_output=True, text=True)
+    r = subprocess.run([sys.executable, *extra, "-m", "scenegen.app.cli", *args], env=env, capture_output=True, text=True)
     dt = time.perf_counter() - t0
     if r.returncode != 0:
         sys.exit(f"bench_cli: scenegen {' '.join(args)} failed:\n{r.stderr}")

@@ -10,9 +10,9 @@ import argparse
 import tempfile
 import time
 
-from scenegen.dataset import DatasetSpec, generate_dataset
-from scenegen.executors import LocalExecutor
-from scenegen.pipeline import DEMO_SOURCES
+from scenegen.app.dataset import DatasetSpec, generate_dataset
+from scenegen.app.executors import LocalExecutor
+from scenegen.app.pipeline import DEMO_SOURCES
 
 
 def run(workers: int, scenes: int, spec: DatasetSpec) -> tuple[float, dict]:

@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from scenegen import load_asset  # noqa: E402
 from scenegen.assets import ObjectAsset, stable_pose_hull  # noqa: E402
 from scenegen.errors import MeshError  # noqa: E402
-from scenegen.pipeline import sample_object_grasps  # noqa: E402
+from scenegen.app.pipeline import sample_object_grasps  # noqa: E402
 from test_mesh_corpus import CASES, _write  # noqa: E402
 
 

@@ -18,7 +18,7 @@ import numpy as np
 from _common import MUG_H5, TABLE_OBJ, need_acronym
 from render import Renderer, backproject
 from scenegen import PlacementOptions, load_asset, make_scene
-from scenegen.views import render_items, scene_cameras
+from scenegen.app.views import render_items, scene_cameras
 
 
 def naive_frame(scene, camera):

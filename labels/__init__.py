@@ -10,11 +10,12 @@ from labels.collide import MeshCollider, bvh_model
 from labels.raycast import RayCaster
 from labels.cull import collision_free_grasps
 from labels.grasps import SUCCESS_KEY, GraspSet, check_rigid
-from labels.gripper import HAND_MODELS, Gripper, panda
+from labels.gripper import HAND_MODELS, Gripper, HandModel, panda
 
 __all__ = [
     "Gripper",
     "HAND_MODELS",
+    "HandModel",
     "panda",
     "GraspSet",
     "SUCCESS_KEY",

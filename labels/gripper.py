@@ -10,15 +10,17 @@ from __future__ import annotations
 import dataclasses
 import functools
 from dataclasses import dataclass, field
+from typing import Literal, get_args
 
 import numpy as np
 import trimesh
 
-__all__ = ["Gripper", "HAND_MODELS", "panda"]
+__all__ = ["Gripper", "HAND_MODELS", "HandModel", "panda"]
 
 #: The collision models of a hand: ``"mesh"`` (its convex collision pieces, exact) and ``"boxes"`` (solid
 #: boxes enclosing them: conservative, never calls a colliding grasp free, rejects some feasible ones).
-HAND_MODELS = ("mesh", "boxes")
+HandModel = Literal["mesh", "boxes"]
+HAND_MODELS: tuple[HandModel, ...] = get_args(HandModel)
 
 
 def box_meshes(boxes: np.ndarray) -> list[trimesh.Trimesh]:
@@ -57,7 +59,7 @@ class Gripper:
     tcp_depth: float
     palm_points: np.ndarray | None = field(default=None, repr=False)
     finger_points: np.ndarray | None = field(default=None, repr=False)
-    collision: str = "mesh"
+    collision: HandModel = "mesh"
     _cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -264,7 +266,7 @@ def _finger_points(boxes, joint_z: float) -> np.ndarray:
 
 
 @functools.cache
-def panda(collision: str = "mesh") -> Gripper:
+def panda(collision: HandModel = "mesh") -> Gripper:
     """The Franka Emika Panda hand with its standard fingers.
 
     Args:

@@ -1,10 +1,10 @@
 """scenegen: objects, support surfaces, placement, scenes and scene files.
 
-The package's lower floor, its records and files, is what ``import scenegen`` gives: :func:`load_scene`
-reads a scene ``.h5``; :func:`load_asset` loads an object from any source; :func:`make_scene` places
-objects; :class:`Dataset` reads a dataset. The upper floor, the application (``scenegen.pipeline``,
-``scenegen.dataset``, ``scenegen.views``, ``scenegen.cgn``, ``scenegen.stats``, ``scenegen.executors``,
-``scenegen.cli``), is imported on its own; see ``docs/layout.md``. Names load on first use.
+What ``import scenegen`` gives is the records and files: :func:`load_scene` reads a scene ``.h5``;
+:func:`load_asset` loads an object from any source; :func:`make_scene` places objects; :class:`Dataset` reads
+a dataset. The application (:mod:`scenegen.app`: the pipeline, dataset generation, views, the Contact-GraspNet
+export, statistics, executors and the ``scenegen`` command) is a package of its own above them; see
+``docs/layout.md``. Names load on first use.
 """
 
 import importlib

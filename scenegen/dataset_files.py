@@ -9,7 +9,7 @@ Layout of a dataset folder ``DIR`` (see ``docs/formats.md``)::
     DIR/scenes/NNNNNN/view_MMM*   its rendered views (scenegen/view_files.py)
     DIR/.tmp/                     scenes being written; each is renamed into scenes/ when complete
 
-Generation is :mod:`scenegen.dataset`.
+Generation is :mod:`scenegen.app.dataset`.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from scenegen.view_files import read_view
 __all__ = ["Dataset", "DatasetScene", "Manifest", "ManifestJournal", "MANIFEST", "JOURNAL", "FORMAT_VERSION"]
 
 MANIFEST = "manifest.json"
-#: 2: the support and the object count of a scene draw from streams of their own (``scenegen.seeds``);
+#: 2: the support and the object count of a scene draw from streams of their own (``scenegen.app.seeds``);
 #: version 1 drew them from the placement stream, so its datasets differ from version 2's for one seed.
 FORMAT_VERSION = 2
 
@@ -62,7 +62,7 @@ class Manifest:
 
     Attributes:
         format_version: the dataset format (:data:`FORMAT_VERSION` for new datasets).
-        spec: the :class:`scenegen.dataset.DatasetSpec` as JSON.
+        spec: the :class:`scenegen.app.dataset.DatasetSpec` as JSON.
         objects: object source -> its grasp file entry (``file``, ``scale``, ``sha256``).
         done: scene name (``NNNNNN``) -> its entry (``sha256`` of ``scene.h5``, ``objects``, ``not_placed``,
             ``seconds``, ``max_rss_mb``).
@@ -258,7 +258,7 @@ class Dataset:
         s = ds[0]
         view = s.view(0)
         cloud = view["points_world"]                      # (N, 3) float32, world frame
-        ids = scenegen.views.instance_ids(s.scene)
+        ids = scenegen.view_files.instance_ids(s.scene)
         for name, g in s.grasps().items():
             visible = ids[name] in set(view["point_ids"])  # the object is seen in this view
             good = g["transforms"][g["success"]]           # (K, 4, 4) grasps that hold and are free

@@ -5,6 +5,6 @@ Warp loads only when :func:`shake` runs. Imports ``labels`` only.
 
 from sim.agreement import Agreement, agreement
 from sim.config import ShakeConfig
-from sim.shake import FLOAT_QUALITY_KEYS, QUALITY_KEYS, SOURCE, shake
+from sim.host import FLOAT_QUALITY_KEYS, QUALITY_KEYS, SOURCE, shake
 
 __all__ = ["ShakeConfig", "shake", "SOURCE", "QUALITY_KEYS", "FLOAT_QUALITY_KEYS", "Agreement", "agreement"]

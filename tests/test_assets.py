@@ -165,7 +165,7 @@ def test_textured_obj_with_seams_is_one_closed_body(tmp_path):
 def test_inside_out_box_faces_out_and_gets_grasps(tmp_path, suffix):
     """Every face turned round (normals in, as written in the file): the object faces out after loading, and
     the antipodal sampler finds grasps on it (with inward normals it found none)."""
-    from scenegen.pipeline import sample_object_grasps
+    from scenegen.app.pipeline import sample_object_grasps
 
     box = trimesh.creation.box(extents=[0.05, 0.04, 0.06])
     box.invert()

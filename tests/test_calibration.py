@@ -19,7 +19,7 @@ FLEX = Path(__file__).resolve().parents[2] / "shared" / "flex"
 
 
 def run(*args):
-    return subprocess.run([sys.executable, "-m", "scenegen.cli", *args], capture_output=True, text=True, timeout=600)
+    return subprocess.run([sys.executable, "-m", "scenegen.app.cli", *args], capture_output=True, text=True, timeout=600)
 
 
 def _col(x, name):
@@ -69,7 +69,7 @@ def _flex_files():
 
 
 def test_calibrated_labels_beat_the_majority_on_objects_never_fitted(tmp_path):
-    from scenegen.calibrate import apply_calibration, calibrate, category_of, split_half
+    from scenegen.app.calibrate import apply_calibration, calibrate, category_of, split_half
     from scenegen.sources import load_asset
     from sim.calibration import CalibrationModel
 

@@ -8,7 +8,7 @@ import trimesh
 
 
 def run(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "scenegen.cli", *args], capture_output=True, text=True, cwd=cwd, timeout=300)
+    return subprocess.run([sys.executable, "-m", "scenegen.app.cli", *args], capture_output=True, text=True, cwd=cwd, timeout=300)
 
 
 def test_make_scene_defaults_and_determinism(tmp_path):
@@ -250,7 +250,7 @@ def test_errors_one_line_or_traceback_with_v_anywhere_and_bugs_are_not_swallowed
         assert r.stderr.strip().splitlines()[-1] == "scenegen: error: nothing.obj: no such file"
         assert ("Traceback" in r.stderr) == ("-v" in args)
     code = (
-        "import sys, scenegen.cli as c\n"
+        "import sys, scenegen.app.cli as c\n"
         "def bug(args):\n    raise KeyError('a bug')\n"
         "c._make_scene = bug\n"
         "sys.exit(c.main(['make-scene']))\n"

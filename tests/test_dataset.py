@@ -10,8 +10,8 @@ import pytest
 import trimesh
 
 from scenegen import Dataset, ScenegenError
-from scenegen.dataset import DatasetSpec, _sha256, generate_dataset
-from scenegen.executors import DaskExecutor, LocalExecutor
+from scenegen.app.dataset import DatasetSpec, _sha256, generate_dataset
+from scenegen.app.executors import DaskExecutor, LocalExecutor
 
 SPEC = DatasetSpec(objects=("demo:mug", "demo:box", "demo:cylinder"), objects_per_scene=(2, 3), views=1, grasps_per_object=100, seed=5)
 
@@ -99,7 +99,7 @@ def test_failing_scene_is_recorded_and_the_run_goes_on(tmp_path):
 
 def test_resume_after_a_killed_run(reference, tmp_path):
     out = tmp_path / "k"
-    args = [sys.executable, "-m", "scenegen.cli", "make-dataset", "--out", str(out), "--scenes", "3", "--views", "1",
+    args = [sys.executable, "-m", "scenegen.app.cli", "make-dataset", "--out", str(out), "--scenes", "3", "--views", "1",
             "--grasps", "100", "--objects", "demo:mug", "demo:box", "demo:cylinder", "--num-objects", "2", "3",
             "--seed", "5", "--workers", "1"]
     proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
@@ -123,7 +123,7 @@ def test_resume_after_a_killed_run(reference, tmp_path):
 
 def test_contact_graspnet_export(tmp_path, mug_h5):
     from labels import panda
-    from scenegen.cgn import export_contact_graspnet
+    from scenegen.app.cgn import export_contact_graspnet
 
     spec = DatasetSpec(objects=(str(mug_h5),), supports=("demo:cgn_table",), objects_per_scene=(3, 3), views=0, seed=2)
     ex = LocalExecutor(1)
@@ -166,7 +166,7 @@ def test_contact_graspnet_export(tmp_path, mug_h5):
 
 
 def test_stats_command(reference, tmp_path):
-    r = subprocess.run([sys.executable, "-m", "scenegen.cli", "stats", str(reference), "--plot", str(tmp_path / "s.png"), "--json", str(tmp_path / "s.json")],
+    r = subprocess.run([sys.executable, "-m", "scenegen.app.cli", "stats", str(reference), "--plot", str(tmp_path / "s.png"), "--json", str(tmp_path / "s.json")],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     stats = json.loads((tmp_path / "s.json").read_text())
@@ -190,13 +190,13 @@ def test_a_second_run_into_a_locked_folder_is_refused(tmp_path):
     error and writes nothing; once the first is done, the folder is free again."""
     import fcntl
 
-    from scenegen.dataset import LOCK
+    from scenegen.app.dataset import LOCK
 
     out = tmp_path / "d"
     out.mkdir()
     with open(out / LOCK, "a") as held:  # the first run's lock, held by this process
         fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        r = subprocess.run([sys.executable, "-m", "scenegen.cli", "make-dataset", "--out", str(out), "--scenes", "1", "--views", "0"],
+        r = subprocess.run([sys.executable, "-m", "scenegen.app.cli", "make-dataset", "--out", str(out), "--scenes", "1", "--views", "0"],
                            capture_output=True, text=True, timeout=300)
         assert r.returncode == 2 and "another make-dataset run is writing into this folder" in r.stderr, r.stderr
         assert "Traceback" not in r.stderr and not (out / "manifest.json").exists()
@@ -257,7 +257,7 @@ def test_keep_largest_reaches_the_objects_phase(tmp_path):
 def test_seed_plan_names_every_stream_and_old_datasets_are_not_resumed(tmp_path):
     """Each kind of draw has its own child stream of the scene seed (the support choice no longer shares
     the placement stream); make-scene's streams keep their indices; a version-1 dataset is not resumed."""
-    from scenegen.seeds import STREAMS, scene_stream, scene_streams
+    from scenegen.app.seeds import STREAMS, scene_stream, scene_streams
 
     assert len(set(STREAMS.values())) == len(STREAMS)
     s = 12345
@@ -306,7 +306,7 @@ def _alive(pid: int) -> bool:
 
 def test_workers_end_when_the_main_process_is_killed(tmp_path):
     out = tmp_path / "orphans"
-    args = [sys.executable, "-m", "scenegen.cli", "make-dataset", "--out", str(out), "--scenes", "50", "--views", "0",
+    args = [sys.executable, "-m", "scenegen.app.cli", "make-dataset", "--out", str(out), "--scenes", "50", "--views", "0",
             "--grasps", "300", "--objects", "demo:mug", "demo:box", "--num-objects", "2", "3", "--workers", "2"]
     proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
@@ -328,13 +328,13 @@ def test_workers_end_when_the_main_process_is_killed(tmp_path):
 
 
 def test_a_refused_contact_graspnet_export_leaves_nothing(reference, tmp_path):
-    r = subprocess.run([sys.executable, "-m", "scenegen.cli", "export", str(reference), "--format", "contact-graspnet",
+    r = subprocess.run([sys.executable, "-m", "scenegen.app.cli", "export", str(reference), "--format", "contact-graspnet",
                         "--out", str(tmp_path / "cgn")], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "demo:cgn_table" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "cgn").exists()  # no meshes/, no .tmp/
     (tmp_path / "mine").mkdir()
     (tmp_path / "mine" / "keep.txt").write_text("a user's file")
-    r = subprocess.run([sys.executable, "-m", "scenegen.cli", "export", str(reference), "--format", "contact-graspnet",
+    r = subprocess.run([sys.executable, "-m", "scenegen.app.cli", "export", str(reference), "--format", "contact-graspnet",
                         "--out", str(tmp_path / "mine")], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and (tmp_path / "mine" / "keep.txt").exists() and not (tmp_path / "mine" / ".tmp").exists()
 

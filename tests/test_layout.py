@@ -7,27 +7,35 @@ is an edge. The packages' floors:
 - ``sim``: ``labels``;
 - ``scenegen``'s lower floor (records and files): ``labels`` and the lower floor;
 - ``viewer``: ``labels`` and ``scenegen``'s lower floor (it reads records, computes no labels);
-- ``scenegen``'s upper floor (the application): anything.
+- ``scenegen.app``, the application (its own folder, the top floor): anything;
+- the old paths of the application's modules (``scenegen.cli`` and the rest, forwarded for one release):
+  nothing but ``scenegen._moved``, which imports nothing of ours at its top.
 
 No module reaches itself through these edges (no import cycles, lazy imports included).
 """
 
 import ast
+import importlib
+import sys
+import warnings
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("labels", "render", "sim", "scenegen", "viewer")
 LOWER = {"scenegen", "scenegen.errors", "scenegen.assets", "scenegen.demo", "scenegen.sources", "scenegen.support",
          "scenegen.placement", "scenegen.scene", "scenegen.scene_io", "scenegen.view_files", "scenegen.dataset_files"}
-UPPER = {"scenegen.pipeline", "scenegen.calibrate", "scenegen.labelling", "scenegen.seeds", "scenegen.dataset", "scenegen.views", "scenegen.cgn", "scenegen.stats",
-         "scenegen.executors", "scenegen.cli"}
+APP_MODULES = ("pipeline", "calibrate", "labelling", "seeds", "dataset", "views", "cgn", "stats", "executors", "cli")
+UPPER = {"scenegen.app"} | {f"scenegen.app.{m}" for m in APP_MODULES}
+#: the old paths, each a module that only forwards to its new home
+FORWARDS = {f"scenegen.{m}" for m in APP_MODULES} | {"scenegen._moved"}
 
 
 def _modules() -> dict[str, Path]:
     out = {}
     for pkg in PACKAGES:
-        for f in sorted((ROOT / pkg).glob("*.py")):
-            out[pkg if f.stem == "__init__" else f"{pkg}.{f.stem}"] = f
+        for f in sorted((ROOT / pkg).rglob("*.py")):
+            parts = (pkg, *f.relative_to(ROOT / pkg).with_suffix("").parts)
+            out[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = f
     return out
 
 
@@ -52,7 +60,22 @@ def _edges(modules: dict[str, Path]) -> dict[str, set[str]]:
 
 def test_every_scenegen_module_has_a_floor():
     scenegen = {m for m in _modules() if m.split(".")[0] == "scenegen"}
-    assert scenegen == LOWER | UPPER, f"unplaced: {sorted(scenegen - LOWER - UPPER)}, gone: {sorted((LOWER | UPPER) - scenegen)}"
+    placed = LOWER | UPPER | FORWARDS
+    assert scenegen == placed, f"unplaced: {sorted(scenegen - placed)}, gone: {sorted(placed - scenegen)}"
+
+
+def test_old_paths_only_forward():
+    """Each old path of an application module is the forwarder and nothing else: importing it warns and
+    gives the very module at the new path."""
+    for old in sorted(FORWARDS - {"scenegen._moved"}):
+        before = sys.modules.pop(old, None)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            mod = importlib.import_module(old)
+        assert mod is importlib.import_module(old.replace("scenegen.", "scenegen.app.", 1)), old
+        assert any(issubclass(w.category, DeprecationWarning) and "scenegen.app." in str(w.message) for w in caught), old
+        if before is not None:
+            sys.modules[old] = before
 
 
 def test_the_import_rule():
@@ -66,7 +89,9 @@ def test_the_import_rule():
     bad = []
     for m, targets in edges.items():
         pkg = m.split(".")[0]
-        if pkg == "scenegen":
+        if m in FORWARDS:
+            ok = lambda t: t == "scenegen._moved"  # noqa: E731
+        elif pkg == "scenegen":
             ok = (lambda t: True) if m in UPPER else (lambda t: t.split(".")[0] == "labels" or t in LOWER)
         else:
             ok = allowed[pkg]

@@ -22,7 +22,7 @@ TIME_BOUND = 120  # seconds, per command
 
 def run(*args):
     t0 = time.perf_counter()
-    r = subprocess.run([sys.executable, "-m", "scenegen.cli", *args], capture_output=True, text=True, timeout=2 * TIME_BOUND)
+    r = subprocess.run([sys.executable, "-m", "scenegen.app.cli", *args], capture_output=True, text=True, timeout=2 * TIME_BOUND)
     return r, time.perf_counter() - t0
 
 

@@ -6,7 +6,8 @@ import render  # noqa: F401
 
 from render import Camera, Renderer, RenderError, RenderItem, look_at, realsense_d435  # noqa: E402
 from scenegen import demo_asset, demo_table, make_scene  # noqa: E402
-from scenegen.views import read_view, render_items, render_views, scene_cameras  # noqa: E402
+from scenegen.app.views import render_items, render_views, scene_cameras  # noqa: E402
+from scenegen.view_files import read_view  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -71,7 +71,7 @@ def test_readers_check_format_versions_and_raise_their_own_errors(tmp_path):
 
     from scenegen import Dataset, SceneFileError, load_scene, make_scene, save_scene, demo_asset
     from scenegen.errors import DatasetError, ViewFileError
-    from scenegen.views import VIEW_FORMAT_VERSION, read_view
+    from scenegen.view_files import VIEW_FORMAT_VERSION, read_view
 
     view = tmp_path / "v.npz"
     arrays = {k: np.zeros((2, 2)) for k in ("depth", "mask", "K", "T_world_camera", "points_world", "point_ids")}

@@ -62,7 +62,7 @@ def table_mugs_path(tmp_path_factory):
     from conftest import MUG_H5, TABLE_OBJ
 
     from scenegen import add_scene_grasps, load_asset, make_scene, save_scene
-    from scenegen.pipeline import SceneRequest, build_scene
+    from scenegen.app.pipeline import SceneRequest, build_scene
 
     if MUG_H5.exists() and TABLE_OBJ.exists():
         scene = make_scene(load_asset(TABLE_OBJ, scale=0.025), [load_asset(MUG_H5)] * 6, rng=np.random.default_rng(3), seed=3)
@@ -143,7 +143,7 @@ def test_view_command_serves_and_stops_on_ctrl_c(scene_path):
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    proc = subprocess.Popen([sys.executable, "-m", "scenegen.cli", "view", str(scene_path), "--port", str(port)],
+    proc = subprocess.Popen([sys.executable, "-m", "scenegen.app.cli", "view", str(scene_path), "--port", str(port)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         line = ""
@@ -305,8 +305,8 @@ def test_spread_subset_spreads_and_is_deterministic():
 
 @pytest.fixture(scope="module")
 def dataset_dir(tmp_path_factory):
-    from scenegen.dataset import DatasetSpec, generate_dataset
-    from scenegen.executors import LocalExecutor
+    from scenegen.app.dataset import DatasetSpec, generate_dataset
+    from scenegen.app.executors import LocalExecutor
 
     out = tmp_path_factory.mktemp("ds")
     spec = DatasetSpec(objects=("demo:mug", "demo:box"), objects_per_scene=(2, 3), views=1, grasps_per_object=60, seed=7)
@@ -320,7 +320,7 @@ def dataset_dir(tmp_path_factory):
 
 def test_dataset_opens_with_a_scene_picker_and_views(dataset_dir):
     from scenegen import Dataset
-    from scenegen.dataset import scene_seed
+    from scenegen.app.dataset import scene_seed
     from viewer import ViewerError, catalog_from_path
 
     cat = catalog_from_path(dataset_dir)
@@ -352,7 +352,7 @@ def test_view_command_exports_a_dataset(dataset_dir, tmp_path):
     import subprocess
     import sys
 
-    run = lambda *a: subprocess.run([sys.executable, "-m", "scenegen.cli", "view", *map(str, a)], capture_output=True, text=True)  # noqa: E731
+    run = lambda *a: subprocess.run([sys.executable, "-m", "scenegen.app.cli", "view", *map(str, a)], capture_output=True, text=True)  # noqa: E731
     r = run(dataset_dir, "--export", tmp_path / "pages")
     assert r.returncode == 0, r.stderr
     assert sorted(p.name for p in (tmp_path / "pages").iterdir()) == ["000000.html", "000001.html", "000002.html"]
