@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from scenegen import Dataset, ScenegenError
+from scenegen import Dataset, ObjectOptions, ScenegenError
 from scenegen.app.dataset import DatasetSpec, _sha256, generate_dataset
 from scenegen.app.executors import DaskExecutor, LocalExecutor
 
@@ -239,7 +239,7 @@ def test_keep_largest_reaches_the_objects_phase(tmp_path):
     mesh = tmp_path / "two_bodies.stl"
     trimesh.util.concatenate([a, b]).export(mesh)
     spec = DatasetSpec(objects=(str(mesh),), supports=("demo:table",), objects_per_scene=(1, 1), views=0,
-                       grasps_per_object=50, object_options={"keep_largest": True})
+                       grasps_per_object=50, object_options=ObjectOptions(keep_largest=True))
     ex = LocalExecutor(1)
     try:
         generate_dataset(tmp_path / "ds", spec, 2, executor=ex)
@@ -358,3 +358,20 @@ def test_a_bug_in_a_worker_is_raised_not_recorded_as_a_failed_item():
             list(ex.map_unordered(_bug, [1]))
     finally:
         ex.close()
+
+
+def test_a_spec_holds_option_records_and_reads_older_manifests():
+    """DatasetSpec's placement and object options are the records themselves; its JSON holds every field, and
+    a manifest written with only some fields (earlier releases) reads back as the same spec."""
+    from scenegen import PlacementOptions
+
+    spec = DatasetSpec(objects=("demo:mug",), placement=PlacementOptions(gaussian_std=0.05), object_options=ObjectOptions(size=0.1))
+    j = spec.to_json()
+    assert j["placement"]["gaussian_std"] == 0.05 and j["placement"]["orientation"] == "stable" and j["object_options"]["size"] == 0.1
+    assert DatasetSpec.from_json(j) == spec
+    older = {**j, "placement": {"gaussian_std": 0.05}, "object_options": {"size": 0.1}}
+    assert DatasetSpec.from_json(older) == spec
+    with pytest.raises(ScenegenError, match="PlacementOptions"):
+        DatasetSpec(objects=("demo:mug",), placement="gaussian")
+    with pytest.warns(DeprecationWarning, match="ObjectOptions"):
+        assert DatasetSpec(objects=("demo:mug",), object_options={"size": 0.1}).object_options == ObjectOptions(size=0.1)

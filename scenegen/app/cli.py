@@ -345,8 +345,8 @@ def _make_dataset(args) -> int:
         calibration=_calibration_path(args.calibration, label=args.label),
         seed=args.seed,
         hand=args.hand,
-        placement=dataclasses.asdict(_placement_options(args)),
-        object_options=dataclasses.asdict(_object_options(args)),
+        placement=_placement_options(args),
+        object_options=_object_options(args),
     )
     t0 = time.perf_counter()
     created = not Path(args.out).exists()

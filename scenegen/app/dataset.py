@@ -25,6 +25,7 @@ import os
 import resource
 import shutil
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,6 +35,8 @@ import numpy as np
 from labels import HAND_MODELS, HandModel, panda
 from scenegen.dataset_files import FORMAT_VERSION, MANIFEST, Dataset, DatasetScene, Manifest, ManifestJournal, _sha256, _verified
 from scenegen.errors import DatasetError, ScenegenError, UsageError
+from scenegen.placement import PlacementOptions
+from scenegen.sources import ObjectOptions
 from scenegen.app.seeds import scene_streams
 
 __all__ = ["DatasetSpec", "SceneJob", "generate_dataset", "scene_seed"]
@@ -59,8 +62,8 @@ class DatasetSpec:
         calibration: absolute path of a calibration model (``scenegen calibrate``): sampled grasps also get
             calibrated labels (source ``calibrated``); None: none.
         seed: the run seed.
-        placement: placement options as a dict (``PlacementOptions`` fields).
-        object_options: object loading options as a dict (``ObjectOptions`` fields).
+        placement: how objects are placed (:class:`scenegen.PlacementOptions`).
+        object_options: how objects are loaded (:class:`scenegen.ObjectOptions`).
         hand: the Panda's collision model for sampling and culling (``"mesh"`` or ``"boxes"``).
     """
 
@@ -73,11 +76,18 @@ class DatasetSpec:
     label: bool = False
     calibration: str | None = None
     seed: int = 0
-    placement: dict = field(default_factory=dict)
+    placement: PlacementOptions = field(default_factory=PlacementOptions)
     hand: HandModel = "mesh"
-    object_options: dict = field(default_factory=dict)
+    object_options: ObjectOptions = field(default_factory=ObjectOptions)
 
     def __post_init__(self) -> None:
+        for name, record in (("placement", PlacementOptions), ("object_options", ObjectOptions)):
+            value = getattr(self, name)
+            if isinstance(value, dict):  # the dicts of earlier releases, for one release
+                warnings.warn(f"DatasetSpec.{name} takes a {record.__name__} now, not a dict", DeprecationWarning, stacklevel=3)
+                object.__setattr__(self, name, record(**value))
+            elif not isinstance(value, record):
+                raise UsageError(f"DatasetSpec.{name} must be a {record.__name__}, got {type(value).__name__}")
         lo, hi = self.objects_per_scene
         if not (0 <= lo <= hi):
             raise UsageError(f"objects per scene must be a range min <= max with min >= 0, got {self.objects_per_scene}")
@@ -89,17 +99,18 @@ class DatasetSpec:
             raise UsageError(f"views must be >= 0, got {self.views}")
 
     def to_json(self) -> dict:
-        d = dataclasses.asdict(self)
+        d = dataclasses.asdict(self)  # the option records become dicts of all their fields
         return json.loads(json.dumps(d))  # as it reads back from the manifest (tuples become lists)
 
     @staticmethod
     def from_json(d: dict) -> DatasetSpec:
         d = dict(d)
         d["objects"], d["supports"], d["objects_per_scene"] = tuple(d["objects"]), tuple(d["supports"]), tuple(d["objects_per_scene"])
-        placement = dict(d.get("placement") or {})
+        placement = dict(d.get("placement") or {})  # older manifests hold only the fields that were set
         if "gaussian_offset" in placement:
             placement["gaussian_offset"] = tuple(placement["gaussian_offset"])
-        d["placement"] = placement
+        d["placement"] = PlacementOptions(**placement)
+        d["object_options"] = ObjectOptions(**(d.get("object_options") or {}))
         d.setdefault("hand", "boxes")  # manifests from before the mesh hand model were culled with boxes
         return DatasetSpec(**d)
 
@@ -120,11 +131,10 @@ def _object_task(job: tuple[str, dict, str]) -> dict:
     """Sample (and optionally label) one object's grasps and write them to ``DIR/objects/`` (a worker)."""
     from labels import write_grasp_file
     from scenegen.app.pipeline import grasp_file_for, object_grasp_seed, sample_object_grasps
-    from scenegen.sources import ObjectOptions
 
     out, spec_json, source = job
     spec = DatasetSpec.from_json(spec_json)
-    asset = ObjectOptions(**spec.object_options).load(source)  # not random_size: that has no objects phase
+    asset = spec.object_options.load(source)  # not random_size: that has no objects phase
     path = Path(out) / "objects" / f"{_object_key(source)}.h5"
     if asset.grasps is not None:  # an ACRONYM file brings its own
         return {"source": source, "file": None, "scale": asset.scale}
@@ -182,8 +192,6 @@ class SceneJob:
 def _scene_task(job: SceneJob) -> dict:
     """Build, render and write scene ``job.index`` into the dataset folder (runs in a worker)."""
     from scenegen.app.pipeline import SceneRequest, build_scene
-    from scenegen.sources import ObjectOptions
-    from scenegen.placement import PlacementOptions
     from scenegen.scene_io import save_scene
 
     spec = DatasetSpec.from_json(job.spec)
@@ -199,8 +207,8 @@ def _scene_task(job: SceneJob) -> dict:
         support_scale=spec.support_scale,
         objects=spec.objects,
         num_objects=n,
-        object_options=ObjectOptions(**spec.object_options),
-        placement=PlacementOptions(**spec.placement),
+        object_options=spec.object_options,
+        placement=spec.placement,
         grasps_per_object=spec.grasps_per_object,
         seed=s,
         label=spec.label,
@@ -297,7 +305,7 @@ def _generate(out: Path, spec: DatasetSpec, scenes: int, *, executor, progress) 
             f"{out}: holds a dataset of format version {manifest.format_version} (this scenegen writes "
             f"{FORMAT_VERSION}, whose scenes differ for the same seed); use another --out to make a new one"
         )
-    if manifest.spec != spec.to_json():
+    if DatasetSpec.from_json(manifest.spec).to_json() != spec.to_json():  # older manifests: fields left out
         raise DatasetError(f"{out}: holds a dataset made with other options; use another --out or the same options")
     todo = []
     for k in range(scenes):
@@ -312,7 +320,7 @@ def _generate(out: Path, spec: DatasetSpec, scenes: int, *, executor, progress) 
     pending = {f"{k:06d}" for k in todo}
     manifest.failed = {k: v for k, v in manifest.failed.items() if k not in pending}
     shutil.rmtree(out / ".tmp", ignore_errors=True)
-    if not spec.object_options.get("random_size") and todo:
+    if not spec.object_options.random_size and todo:
         # objects first: each object's grasps are sampled once, in parallel, not once per worker
         objects = manifest.objects
         need = [
