@@ -28,7 +28,7 @@ from scenegen.errors import DatasetError
 from scenegen.scene_io import load_scene
 from scenegen.view_files import read_view
 
-__all__ = ["Dataset", "DatasetScene", "Manifest", "ManifestJournal", "MANIFEST", "JOURNAL", "FORMAT_VERSION"]
+__all__ = ["Dataset", "DatasetScene", "Manifest", "ManifestJournal", "MANIFEST", "JOURNAL", "FORMAT_VERSION", "file_sha256", "scene_verified"]
 
 MANIFEST = "manifest.json"
 #: 2: the support and the object count of a scene draw from streams of their own (``scenegen.app.seeds``);
@@ -36,7 +36,8 @@ MANIFEST = "manifest.json"
 FORMAT_VERSION = 2
 
 
-def _sha256(path: Path) -> str:
+def file_sha256(path: Path) -> str:
+    """The SHA-256 of a file's bytes, hex (what the manifest records for each scene and object file)."""
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
@@ -204,9 +205,10 @@ class ManifestJournal:
         self.close()
 
 
-def _verified(out: Path, name: str, entry: dict) -> bool:
+def scene_verified(out: Path, name: str, entry: dict) -> bool:
+    """Whether scene ``name``'s file in dataset folder ``out`` exists with the checksum its manifest entry records."""
     f = out / "scenes" / name / "scene.h5"
-    return f.is_file() and _sha256(f) == entry.get("sha256")
+    return f.is_file() and file_sha256(f) == entry.get("sha256")
 
 
 class DatasetScene:

@@ -10,7 +10,7 @@ import pytest
 import trimesh
 
 from scenegen import Dataset, ObjectOptions, ScenegenError
-from scenegen.app.dataset import DatasetSpec, _sha256, generate_dataset
+from scenegen.app.dataset import DatasetSpec, file_sha256, generate_dataset
 from scenegen.app.executors import DaskExecutor, LocalExecutor
 
 SPEC = DatasetSpec(objects=("demo:mug", "demo:box", "demo:cylinder"), objects_per_scene=(2, 3), views=1, grasps_per_object=100, seed=5)
@@ -51,7 +51,7 @@ def test_manifest_matches_files_and_consumer_api(reference):
     manifest = json.loads((reference / "manifest.json").read_text())
     assert sorted(manifest["done"]) == sorted(p.name for p in (reference / "scenes").iterdir())
     for name, entry in manifest["done"].items():
-        assert _sha256(reference / "scenes" / name / "scene.h5") == entry["sha256"]
+        assert file_sha256(reference / "scenes" / name / "scene.h5") == entry["sha256"]
     ds = Dataset(reference)
     assert len(ds) == 3 and [s.path.name for s in ds] == ["000000", "000001", "000002"]
     s = ds[1]

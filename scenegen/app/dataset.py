@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from labels import HAND_MODELS, HandModel, panda
-from scenegen.dataset_files import FORMAT_VERSION, MANIFEST, Dataset, DatasetScene, Manifest, ManifestJournal, _sha256, _verified
+from scenegen.dataset_files import FORMAT_VERSION, Manifest, ManifestJournal, file_sha256, scene_verified
 from scenegen.errors import DatasetError, ScenegenError, UsageError
 from scenegen.placement import PlacementOptions
 from scenegen.sources import ObjectOptions
@@ -151,7 +151,7 @@ def _object_task(job: tuple[str, dict, str]) -> dict:
         _worker_cache[("calibration", spec.calibration)] = model
         grasps.qualities[CALIBRATED] = apply_calibration(model, asset, grasps.transforms, sim_qualities=grasps.qualities.get("warp"))
     write_grasp_file(path, grasp_file_for(asset, grasps, mesh_file=source))
-    return {"source": source, "file": path.relative_to(out).as_posix(), "scale": asset.scale, "sha256": _sha256(path)}
+    return {"source": source, "file": path.relative_to(out).as_posix(), "scale": asset.scale, "sha256": file_sha256(path)}
 
 
 def _load_object_grasps(out: Path, spec: DatasetSpec, objects: dict) -> None:
@@ -233,7 +233,7 @@ def _scene_task(job: SceneJob) -> dict:
     os.replace(tmp, final)  # the scene appears complete or not at all
     return {
         "scene": name,
-        "sha256": _sha256(final / "scene.h5"),
+        "sha256": file_sha256(final / "scene.h5"),
         "objects": len(scene.placed),
         "not_placed": len(scene.failures),
         "seconds": round(time.perf_counter() - t0, 3),
@@ -311,7 +311,7 @@ def _generate(out: Path, spec: DatasetSpec, scenes: int, *, executor, progress) 
     for k in range(scenes):
         name = f"{k:06d}"
         entry = manifest.done.get(name)
-        if entry is not None and _verified(out, name, entry):
+        if entry is not None and scene_verified(out, name, entry):
             continue
         if entry is not None:
             log.warning("%s: scene %s is missing or corrupt; making it again", out, name)
@@ -327,7 +327,7 @@ def _generate(out: Path, spec: DatasetSpec, scenes: int, *, executor, progress) 
             src for src in dict.fromkeys(spec.objects)
             if src not in objects
             or (objects[src].get("file") and not (
-                (out / objects[src]["file"]).is_file() and _sha256(out / objects[src]["file"]) == objects[src]["sha256"]))
+                (out / objects[src]["file"]).is_file() and file_sha256(out / objects[src]["file"]) == objects[src]["sha256"]))
         ]
         for job, result, error in executor.map_unordered(_object_task, [(str(out), spec.to_json(), src) for src in need]):
             if error is None:
