@@ -20,13 +20,13 @@ import fcl
 import numpy as np
 
 from _common import ACRONYM, MUG_H5, TABLE_OBJ, need_acronym
-from labels import MeshCollider, bvh_model, collision_free_grasps, panda
+from labels import MeshCollider, bvh_model, collision_free_grasps, panda, shared_bvh
 from scenegen import PlacementOptions, load_asset, make_scene
 
 
 def per_grasp_reference(gripper, scene, T_all, owners):
     """Each grasp alone: each hand piece as an FCL object (BVH of its surface, or a box) against each mesh."""
-    objs = [fcl.CollisionObject(o.asset.bvh, fcl.Transform(o.T_world_object[:3, :3], o.T_world_object[:3, 3])) for o in scene.objects]
+    objs = [fcl.CollisionObject(shared_bvh(o.asset.work_mesh), fcl.Transform(o.T_world_object[:3, :3], o.T_world_object[:3, 3])) for o in scene.objects]
     pieces = gripper.collision_pieces()
     if gripper.collision == "boxes":
         shapes = [(fcl.Box(*p.extents), p.bounds.mean(axis=0)) for p in pieces]
@@ -58,7 +58,7 @@ def main() -> None:
     n = sum(len(t) for t in T)
     T_all = np.concatenate(T)
     own_all = np.repeat(owners, [len(t) for t in T])
-    collider = MeshCollider([o.asset.mesh for o in scene.objects], [o.T_world_object for o in scene.objects], bvhs=[o.asset.bvh for o in scene.objects])
+    collider = MeshCollider([o.asset.mesh for o in scene.objects], [o.T_world_object for o in scene.objects], bvhs=[shared_bvh(o.asset.work_mesh) for o in scene.objects])
     print(f"scene grasp culling: ACRONYM Table + {len(placed)} Mugs placed (10 asked), {n} grasps, {collider.threads} CPU threads ({os.cpu_count()} cores)")
     results = {}
     for model in ["mesh", "boxes"] if args.model == "both" else [args.model]:
@@ -84,7 +84,7 @@ def main() -> None:
         import trimesh
 
         real = trimesh.load(gripper_stl)
-        objs = [fcl.CollisionObject(o.asset.bvh, fcl.Transform(o.T_world_object[:3, :3], o.T_world_object[:3, 3])) for o in scene.objects]
+        objs = [fcl.CollisionObject(shared_bvh(o.asset.work_mesh), fcl.Transform(o.T_world_object[:3, :3], o.T_world_object[:3, 3])) for o in scene.objects]
         hand = bvh_model(real)
         truth = np.ones(n, bool)
         for i, (T, own) in enumerate(zip(T_all, own_all)):

@@ -6,7 +6,7 @@ This package never imports ``scenegen``; it works on meshes, poses and its own r
 from labels.acronym import GraspFile, GraspFileError, ObjectInfo, load_grasps, read_grasp_file, update_qualities, write_grasp_file
 from labels.antipodal import GraspSamplingError, SamplingResult, sample_antipodal
 from labels.atomic import atomic_output
-from labels.collide import MeshCollider, bvh_model
+from labels.collide import MeshCollider, bvh_model, shared_bvh
 from labels.raycast import RayCaster
 from labels.cull import collision_free_grasps
 from labels.grasps import SUCCESS_KEY, GraspSet, check_rigid
@@ -32,6 +32,7 @@ __all__ = [
     "sample_antipodal",
     "MeshCollider",
     "bvh_model",
+    "shared_bvh",
     "RayCaster",
     "collision_free_grasps",
     "atomic_output",

@@ -24,7 +24,7 @@ import trimesh
 
 from labels.gripper import Gripper, box_meshes
 
-__all__ = ["MeshCollider", "bvh_model", "triangle_tree"]
+__all__ = ["MeshCollider", "bvh_model", "shared_bvh", "triangle_tree"]
 
 #: Below this distance (m) from touching, FCL decides.
 EPS = 1e-6
@@ -37,6 +37,29 @@ def bvh_model(mesh: trimesh.Trimesh) -> fcl.BVHModel:
     bvh.addSubModel(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64))
     bvh.endModel()
     return bvh
+
+
+#: FCL BVHs and Warp hands built by this stage, keyed by the content of the geometry they are built from (as
+#: trimesh keys its own caches), so that the records that cross stages (assets, scenes, grippers) carry data only.
+#: Bounded: the oldest entries go first.
+_BVHS: dict = {}
+_HANDS: dict = {}
+_CACHE_ENTRIES = 256
+
+
+def _remember(cache: dict, key, build):
+    value = cache.get(key)
+    if value is None:
+        value = cache[key] = build()
+        while len(cache) > _CACHE_ENTRIES:
+            del cache[next(iter(cache))]
+    return value
+
+
+def shared_bvh(mesh: trimesh.Trimesh) -> fcl.BVHModel:
+    """The FCL BVH of ``mesh``, built once per mesh content (vertices and faces) in this process and shared by
+    every caller; a mesh changed in place gets a new one."""
+    return _remember(_BVHS, (hash(mesh), len(mesh.vertices), len(mesh.faces)), lambda: bvh_model(mesh))
 
 
 def triangle_tree(mesh: trimesh.Trimesh, *, leaf_size: int = 8) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -375,7 +398,7 @@ class MeshCollider:
     def fcl_objects(self) -> list[fcl.CollisionObject]:
         """The meshes as posed FCL collision objects (built on first use)."""
         if self._objects is None:
-            bvhs = self._bvhs or [bvh_model(m) for m in self._meshes]
+            bvhs = self._bvhs or [shared_bvh(m) for m in self._meshes]
             self._objects = [fcl.CollisionObject(b, fcl.Transform(p[:3, :3], p[:3, 3])) for b, p in zip(bvhs, self.poses)]
         return self._objects
 
@@ -428,13 +451,10 @@ class MeshCollider:
         return self._hands[key]
 
     def _hand_of(self, gripper: Gripper, opening: float | None) -> _Hand:
-        # built once per gripper record, opening and device (the grids take a moment), kept in its cache
-        key = ("collider_hand", gripper.collision, opening, str(self.device))
-        hand = gripper._cache.get(key)
-        if hand is None:
-            hand = _Hand(gripper.collision_pieces(opening), gripper.collision == "boxes", self.device)
-            gripper._cache[key] = hand
-        return hand
+        # built once per hand geometry (its collision pieces' content), opening and device, in this stage's cache
+        pieces = gripper.collision_pieces(opening)
+        key = (gripper.collision, str(self.device), tuple((hash(p), len(p.faces)) for p in pieces))
+        return _remember(_HANDS, key, lambda: _Hand(pieces, gripper.collision == "boxes", self.device))
 
     def _scene_struct(self):
         """The meshes' trees (one per distinct mesh object) and ``(M,)`` inverse poses, built once."""

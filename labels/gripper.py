@@ -73,7 +73,7 @@ class Gripper:
             raise ValueError(f"gripper {self.name!r}: the mesh collision model needs palm_points and finger_points")
 
     def __getstate__(self) -> dict:
-        # the cache holds derived geometry (and Warp arrays of the collider); rebuilt where unpickled
+        # the cache holds derived geometry (trimesh pieces); rebuilt where unpickled
         state = dict(self.__dict__)
         state["_cache"] = {}
         return state

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from labels import GraspSet, bvh_model
+from labels import GraspSet
 from scenegen.errors import MeshError, UsageError
 
 __all__ = [
@@ -48,6 +48,24 @@ DEFAULT_DENSITY = 150.0
 DEFAULT_FRICTION = 1.0
 
 
+def _by_content(build):
+    """A read-only property computed once per content of the asset's mesh (and its density), like trimesh's
+    own caches: it is kept in the asset's ``_cache`` under the mesh's content hash, and recomputed when the
+    mesh has been changed in place."""
+
+    @functools.wraps(build)
+    def get(self):
+        key = (hash(self.mesh), self.density)
+        if self._cache.get("_content") != key:  # first use, or the mesh changed: nothing derived holds
+            self._cache.clear()
+            self._cache["_content"] = key
+        if build.__name__ not in self._cache:
+            self._cache[build.__name__] = build(self)
+        return self._cache[build.__name__]
+
+    return property(get)
+
+
 @dataclass(eq=False)
 class ObjectAsset:
     """A checked, scaled object mesh with its physical constants.
@@ -62,6 +80,10 @@ class ObjectAsset:
         mesh_file: for ``.h5`` sources, the mesh file the grasp file points to.
         keep_largest, repair: the intake options the mesh was loaded with (recorded in grasp files made
             from this asset, so later commands rebuild the same object).
+
+    Derived values (mass properties, stable poses, hull, work mesh) are computed on first use and kept by the
+    mesh's content: changing ``mesh`` in place makes them recompute. Live library objects (FCL BVHs, Warp
+    arrays) are held by the stages that use them (``labels.collide.shared_bvh``), not by the asset.
     """
 
     name: str
@@ -76,7 +98,7 @@ class ObjectAsset:
     repair: bool = False
     _cache: dict = field(default_factory=dict, repr=False)
 
-    @functools.cached_property
+    @_by_content
     def mass_properties(self) -> dict:
         """trimesh's mass properties at ``density``: mass (kg), volume (m^3), center_mass (3,), inertia (3,3)."""
         m = self.mesh.copy()
@@ -104,7 +126,7 @@ class ObjectAsset:
         """``(3, 3)`` inertia tensor about the COM, object-frame axes (kg m^2)."""
         return np.asarray(self.mass_properties["inertia"], dtype=np.float64)
 
-    @functools.cached_property
+    @_by_content
     def stable_poses(self) -> tuple[np.ndarray, np.ndarray]:
         """Stable resting poses from trimesh, computed once per machine and mesh (cached on disk).
 
@@ -137,12 +159,12 @@ class ObjectAsset:
         out = cached_arrays("stable_poses", 1, [self.mesh.vertices, self.mesh.faces, self.com, STABLE_POSE_HULL_FACES], build)
         return out["T"], out["p"]
 
-    @functools.cached_property
+    @_by_content
     def hull_vertices(self) -> np.ndarray:
         """``(V, 3)`` convex hull vertices (for resting heights)."""
         return np.asarray(self.mesh.convex_hull.vertices, dtype=np.float64)
 
-    @functools.cached_property
+    @_by_content
     def work_mesh(self) -> trimesh.Trimesh:
         """The mesh the stages that need speed use (grasp sampling, collision, simulation): ``mesh`` itself, or
         for a mesh of more than ``WORK_MESH_FACES`` faces, ``mesh`` decimated to that many by open3d's quadric
@@ -156,11 +178,6 @@ class ObjectAsset:
             return small
         log.warning("%s: decimation to %d faces did not stay closed; the full mesh is used", self.source, WORK_MESH_FACES)
         return self.mesh
-
-    @functools.cached_property
-    def bvh(self):
-        """The FCL BVH of :attr:`work_mesh`, built once."""
-        return bvh_model(self.work_mesh)
 
 
 #: Meshes with more faces are decimated to this many for sampling, collision and simulation (``work_mesh``).

@@ -18,6 +18,7 @@ import numpy as np
 import trimesh
 import shapely
 
+from labels import shared_bvh
 from scenegen.assets import ObjectAsset
 from scenegen.errors import UsageError
 from scenegen.support import SupportSurface
@@ -142,6 +143,19 @@ def _parts_above(support: ObjectAsset, T_ws: np.ndarray, heights: tuple[float, .
     return parts
 
 
+@dataclass
+class _Body:
+    """A placer's view of one asset: what its sampling loop reads, resolved once (the asset's BVH included)."""
+
+    asset: ObjectAsset
+    bvh: fcl.BVHModel
+    com: np.ndarray
+    hull_vertices: np.ndarray
+    poses: np.ndarray | None
+    pose_cdf: np.ndarray | None
+    exact_mesh: bool
+
+
 class Placer:
     """Places objects one by one on a set of surfaces of a posed support.
 
@@ -166,14 +180,30 @@ class Placer:
         areas = np.array([s.area for s in surfaces])
         self._surface_cdf = _cdf(areas / areas.sum())
         self._bounds = [s.polygon.bounds for s in surfaces]
-        self._pose_cdf: dict[int, np.ndarray] = {}
+        self._bodies: dict[int, _Body] = {}
         self.manager = fcl.DynamicAABBTreeCollisionManager()
         self._objects: list[fcl.CollisionObject] = []
-        self._support = fcl.CollisionObject(support.bvh, _fcl_transform(T_world_support))
+        self._support = fcl.CollisionObject(shared_bvh(support.work_mesh), _fcl_transform(T_world_support))
         self._above = _parts_above(support, T_world_support, tuple(s.height for s in surfaces), options.lift)
 
+    def _body(self, asset: ObjectAsset) -> _Body:
+        """What the sampler reads of an asset, looked up once per asset and placer (this stage holds the BVH)."""
+        body = self._bodies.get(id(asset))
+        if body is None or body.asset is not asset:
+            poses, probs = asset.stable_poses if self.options.orientation == "stable" else (None, None)
+            body = self._bodies[id(asset)] = _Body(
+                asset=asset,
+                bvh=shared_bvh(asset.work_mesh),
+                com=asset.com,
+                hull_vertices=asset.hull_vertices,
+                poses=poses,
+                pose_cdf=None if probs is None else _cdf(np.asarray(probs, dtype=np.float64)),
+                exact_mesh=asset.work_mesh is asset.mesh,
+            )
+        return body
+
     def _add(self, asset: ObjectAsset, T: np.ndarray) -> None:
-        obj = fcl.CollisionObject(asset.bvh, _fcl_transform(T))
+        obj = fcl.CollisionObject(self._body(asset).bvh, _fcl_transform(T))
         self._objects.append(obj)
         self.manager.registerObject(obj)
         self.manager.update()
@@ -186,9 +216,10 @@ class Placer:
                 then checked only against its triangles that reach above that height (:func:`_parts_above`),
                 with the same result as the whole support; None checks the whole support.
         """
-        obj = fcl.CollisionObject(asset.bvh, _fcl_transform(T))
+        body = self._body(asset)
+        obj = fcl.CollisionObject(body.bvh, _fcl_transform(T))
         # the part test holds when hull_vertices bound the BVH's mesh from below and the object is lifted
-        if surface is not None and asset.work_mesh is asset.mesh and self.options.lift > 0:
+        if surface is not None and body.exact_mesh and self.options.lift > 0:
             part = self._above[surface]
             support_hit = part is not None and _collide(part, obj)
         else:
@@ -218,19 +249,16 @@ class Placer:
         """Draw one candidate pose ``T_world_object (4, 4)`` and the index of its surface."""
         k = _draw(self._surface_cdf, rng)
         surface = self.surfaces[k]
+        body = self._body(asset)
         if self.options.orientation == "stable":
-            poses, probs = asset.stable_poses
-            cdf = self._pose_cdf.get(id(asset))
-            if cdf is None:
-                cdf = self._pose_cdf[id(asset)] = _cdf(np.asarray(probs, dtype=np.float64))
-            R = poses[_draw(cdf, rng)].copy()
+            R = body.poses[_draw(body.pose_cdf, rng)].copy()
             R[:3, 3] = 0.0
         else:
             R = np.eye(4)
         T = yaw_matrix(rng.uniform(0.0, 2.0 * np.pi)) @ R
         xy = self._position(k, rng)
-        com = T[:3, :3] @ asset.com
-        z_min = float((asset.hull_vertices @ T[:3, :3].T)[:, 2].min())
+        com = T[:3, :3] @ body.com
+        z_min = float((body.hull_vertices @ T[:3, :3].T)[:, 2].min())
         T[:3, 3] = [xy[0] - com[0], xy[1] - com[1], surface.height + self.options.lift - z_min]
         return T, k
 
@@ -243,7 +271,7 @@ class Placer:
         reasons: Counter[str] = Counter()
         for _ in range(self.options.max_attempts):
             T, k = self.candidate(asset, rng)
-            com = T[:3, :3] @ asset.com + T[:3, 3]
+            com = T[:3, :3] @ self._body(asset).com + T[:3, 3]
             if not shapely.contains_xy(self.surfaces[k].polygon, com[0], com[1]):
                 reasons["centre of mass off the surface"] += 1
                 continue

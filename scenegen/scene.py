@@ -107,14 +107,6 @@ class Scene:
                 return o
         raise KeyError(name)
 
-    @functools.cached_property
-    def collider(self) -> MeshCollider:
-        """FCL geometry of every object, world frame, reusing each asset's BVH."""
-        return MeshCollider(
-            [o.asset.work_mesh for o in self.objects],
-            [o.T_world_object for o in self.objects],
-            bvhs=[o.asset.bvh for o in self.objects],
-        )
 
     def to_trimesh(self) -> trimesh.Scene:
         """The scene as a trimesh Scene with one named node per object."""
@@ -218,9 +210,8 @@ def add_scene_grasps(
         g = grasps_for(o.asset)
         if g is not None:
             todo.append((o, g.transformed(o.T_world_object)))
-    free = collision_free_grasps(
-        gripper, scene.collider, [g.transforms for _, g in todo], [index[id(o)] for o, _ in todo]
-    )
+    collider = MeshCollider([o.asset.work_mesh for o in scene.objects], [o.T_world_object for o in scene.objects])
+    free = collision_free_grasps(gripper, collider, [g.transforms for _, g in todo], [index[id(o)] for o, _ in todo])
     for (o, g), ok in zip(todo, free):
         source = g.label_source()
         success = g.success(source)

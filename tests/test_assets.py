@@ -256,3 +256,33 @@ def test_repair_refuses_a_flat_plane(tmp_path):
     plane.export(path)
     with pytest.raises(MeshError, match="plane.stl: .*a surface rather than an object"):
         load_mesh(path, repair=True)
+
+
+def test_derived_values_follow_the_mesh_and_records_carry_no_library_objects():
+    """An asset's derived values are kept by its mesh's content (a mesh changed in place recomputes them, as
+    trimesh's caches do), and neither the asset nor a scene built from it holds FCL or Warp objects: those
+    stay with the stages that use them."""
+    import pickle
+
+    import fcl
+
+    from scenegen import demo_table, make_scene
+
+    asset = demo_asset("box", rng=np.random.default_rng(0))
+    mass, com = asset.mass, asset.com.copy()
+    asset.mesh.apply_scale(2.0)
+    assert asset.mass == pytest.approx(8 * mass, rel=1e-9)
+    np.testing.assert_allclose(asset.com, 2 * com, atol=1e-12)
+    scene = make_scene(demo_table(), [asset, demo_asset("mug", rng=np.random.default_rng(1))], rng=np.random.default_rng(2))
+    assert scene.placed
+
+    def live(x, depth=0):
+        if isinstance(x, (fcl.BVHModel, fcl.CollisionObject)) or type(x).__module__.startswith("warp"):
+            return True
+        if depth > 3:
+            return False
+        items = x.values() if isinstance(x, dict) else x if isinstance(x, (list, tuple)) else vars(x).values() if hasattr(x, "__dict__") and not isinstance(x, (np.ndarray, trimesh.Trimesh)) else ()
+        return any(live(v, depth + 1) for v in items)
+
+    assert not live(asset) and not live(scene)
+    pickle.loads(pickle.dumps(scene))  # plain data all the way down

@@ -107,7 +107,11 @@ def test_viewer_shows_grasps_and_filters_by_label(scene_path, browser):
             if not v.label_boxes["failure"].value:
                 break
         assert v.label_boxes["failure"].value is False  # the server saw the click
-        assert not any(label == "failure" for _, label in v._grasp_nodes)
+        # the box's value changes before its callback has replaced the grasp nodes: wait for the callback
+        t0 = time.time()
+        while any(label == "failure" for _, label in list(v._grasp_nodes)) and time.time() - t0 < 30:
+            time.sleep(0.1)
+        assert not any(label == "failure" for _, label in list(v._grasp_nodes))
         # wait for the whole expected picture: a frame caught while the client redraws shows neither label
         shot = _wait_for(page, lambda s: _count(s, "failure") < 5 and _count(s, "success") > 30, timeout=30)
         assert _count(shot, "failure") < 5 and _count(shot, "success") > 30

@@ -83,14 +83,14 @@ def sample_object_grasps(
     progress=None,
     allow_fewer: bool = True,
 ) -> GraspSet:
-    """Antipodal grasps for an asset (object frame), using the asset's friction and cached BVH.
+    """Antipodal grasps for an asset (object frame), using the asset's friction.
 
     With ``allow_fewer`` (default) an object that yields some but fewer than ``num`` grasps keeps what was
     found (with a warning); none at all raises :class:`labels.GraspSamplingError`.
     """
     from labels import MeshCollider
 
-    collider = MeshCollider([asset.work_mesh], [np.eye(4)], bvhs=[asset.bvh])
+    collider = MeshCollider([asset.work_mesh], [np.eye(4)])  # the collision stage shares the mesh's BVH
     try:
         result = sample_antipodal(
             asset.work_mesh,
