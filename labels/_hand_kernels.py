@@ -502,11 +502,11 @@ def _hand_vs_mesh(
     Tg: wp.mat44d,
     min_body_width: wp.float64,
     eps: wp.float64,
-    stop_at_first: int,
     n: int,
     status: wp.array3d(dtype=wp.int8),
 ) -> int:
-    """Every piece of the hand at ``Tg`` against mesh ``m``, into ``status[n, :, m]``; OVERLAP if one touches."""
+    """Every piece of the hand at ``Tg`` against mesh ``m``, into ``status[n, :, m]``; OVERLAP as soon as one
+    touches (the mesh is hit whatever the other pieces do, so they are not tested)."""
     T = T_mesh_world[m] * Tg
     R = wp.mat33d(T[0, 0], T[0, 1], T[0, 2], T[1, 0], T[1, 1], T[1, 2], T[2, 0], T[2, 1], T[2, 2])
     t = wp.vec3d(T[0, 3], T[1, 3], T[2, 3])
@@ -575,11 +575,11 @@ def hand_vs_meshes(
             dist[k] = d
             nc += 1
         else:
-            r = _hand_vs_mesh(hand, scene, T_mesh_world, m, Tg, body_width[m], eps, stop_at_first, n, status)
+            r = _hand_vs_mesh(hand, scene, T_mesh_world, m, Tg, body_width[m], eps, n, status)
             if r == OVERLAP and stop_at_first != 0:
                 return
     for i in range(nc):
         m = cand[i]
-        r = _hand_vs_mesh(hand, scene, T_mesh_world, m, Tg, body_width[m], eps, stop_at_first, n, status)
+        r = _hand_vs_mesh(hand, scene, T_mesh_world, m, Tg, body_width[m], eps, n, status)
         if r == OVERLAP and stop_at_first != 0:
             return

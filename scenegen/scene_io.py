@@ -29,7 +29,7 @@ from shapely.geometry import Polygon
 
 from labels import atomic_output, check_rigid
 from labels.h5read import open_h5
-from scenegen.assets import ObjectAsset
+from scenegen.assets import DEFAULT_DENSITY, DEFAULT_FRICTION, ObjectAsset
 from scenegen.errors import SceneFileError, UsageError
 from scenegen.placement import PlacementFailure
 from scenegen.scene import Scene, SceneGrasps, SceneObject
@@ -150,8 +150,8 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
                 mesh=mesh,
                 source=str(a.get("source", "")),
                 scale=float(a.get("scale", 1.0)),
-                density=float(a.get("density", 150.0)),
-                friction=float(a.get("friction", 1.0)),
+                density=float(a.get("density", DEFAULT_DENSITY)),
+                friction=float(a.get("friction", DEFAULT_FRICTION)),
                 mesh_file=str(a.get("mesh_file", "")) or None,
             )
             grasps = None
