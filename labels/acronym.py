@@ -265,7 +265,7 @@ def update_qualities(path: str | os.PathLike[str], source: str, metrics: dict[st
 
 
 def load_grasps(path: str | os.PathLike[str]) -> GraspFile:
-    """Load a grasp file for use: ``labels.load_grasps("Mug_....h5").grasps.success()``.
+    """Load a grasp file for use: ``labels.load_grasps("Mug_....h5").grasps.success_of()``.
 
     Same as :func:`read_grasp_file`; the short name is the consumer API.
     """

@@ -85,12 +85,21 @@ class GraspSet:
                 return s
         return None
 
-    def success(self, source: str | None = None) -> np.ndarray | None:
-        """``(N,)`` bool success mask from a label source, or None if the grasps are unlabelled."""
+    def success_of(self, source: str | None = None) -> np.ndarray | None:
+        """``(N,)`` bool success mask from a label source (default: the preferred one present), or None if
+        the grasps are unlabelled. (A method, as it takes the source; :attr:`scenegen.SceneGrasps.success` is
+        the property of grasps already judged in a scene.)"""
         s = self.label_source(source)
         if s is None:
             return None
         return np.asarray(self.qualities[s][SUCCESS_KEY]) > 0
+
+    def success(self, source: str | None = None) -> np.ndarray | None:
+        """Renamed :meth:`success_of`; forwards with a DeprecationWarning for one release."""
+        import warnings
+
+        warnings.warn("GraspSet.success() is GraspSet.success_of() now", DeprecationWarning, stacklevel=2)
+        return self.success_of(source)
 
     def transformed(self, T_new_frame: np.ndarray) -> GraspSet:
         """The same grasps expressed in another frame: ``T_new_gripper = T_new_frame @ T_frame_gripper``."""

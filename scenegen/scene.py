@@ -214,6 +214,6 @@ def add_scene_grasps(
     free = collision_free_grasps(gripper, collider, [g.transforms for _, g in todo], [index[id(o)] for o, _ in todo])
     for (o, g), ok in zip(todo, free):
         source = g.label_source()
-        success = g.success(source)
+        success = g.success_of(source)
         label = np.full(len(g), -1, dtype=np.int8) if success is None else success.astype(np.int8)
         o.grasps = SceneGrasps(g.transforms, ok, label, source)

@@ -106,7 +106,7 @@ def test_sample_grasps_command(tmp_path):
     from labels import read_grasp_file
 
     gf = read_grasp_file(out)
-    assert len(gf.grasps) == 100 and gf.grasps.success() is None
+    assert len(gf.grasps) == 100 and gf.grasps.success_of() is None
     assert gf.object.file == "demo:box" and gf.object.density == 150.0
 
 

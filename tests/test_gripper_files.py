@@ -83,12 +83,12 @@ def test_read_every_dataset_of_the_mug(mug_h5):
         "object_motion_during_shaking_angular",
         "object_motion_during_shaking_linear",
     }
-    assert int(gf.grasps.success().sum()) == 1290
+    assert int(gf.grasps.success_of().sum()) == 1290
     assert gf.gripper_type == "panda" and gf.gripper_configuration.tolist() == [0.04]
     assert gf.object.file == "meshes/Mug/10f6e09036350e92b3f21f1137c3c347.obj"
     assert gf.object.scale == pytest.approx(0.0002682458) and gf.object.density == 150.0
     assert gf.object.mesh_path(mug_h5.parents[1]).is_file()
-    assert load_grasps(mug_h5).grasps.success().sum() == 1290  # the one-line consumer API
+    assert load_grasps(mug_h5).grasps.success_of().sum() == 1290  # the one-line consumer API
 
 
 def _all(path):

@@ -115,7 +115,7 @@ def _from_grasp_file(path: Path, mesh_root: str | os.PathLike[str] | None) -> Vi
     asset = load_asset(path, mesh_root=mesh_root)
     g = asset.grasps
     source = g.label_source()
-    success = g.success(source)
+    success = g.success_of(source)
     if success is None:
         labels = np.full(len(g), "unknown", dtype=object)
     else:
