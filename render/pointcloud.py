@@ -9,6 +9,18 @@ from render.camera import Camera
 __all__ = ["backproject", "to_open3d", "segment_points", "write_point_cloud"]
 
 
+_GRIDS: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _pixel_grid(w: int, h: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(H*W,)`` float64 column and row of each pixel, row-major (built once per image size)."""
+    grid = _GRIDS.get((w, h))
+    if grid is None:
+        v, u = np.divmod(np.arange(w * h, dtype=np.int64), w)
+        grid = _GRIDS[(w, h)] = (u.astype(np.float64), v.astype(np.float64))
+    return grid
+
+
 def backproject(depth: np.ndarray, camera: Camera, *, world: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Back-project a metric depth image.
 
@@ -25,8 +37,13 @@ def backproject(depth: np.ndarray, camera: Camera, *, world: bool = True) -> tup
         raise ValueError(f"depth image is {w} x {h}, camera is {camera.width} x {camera.height}")
     idx = np.flatnonzero(depth.reshape(-1) > 0)
     z = depth.reshape(-1)[idx].astype(np.float64)
-    v, u = np.divmod(idx, w)
-    pts = np.stack([(u - camera.cx) * z / camera.fx, (v - camera.cy) * z / camera.fy, z], axis=1)
+    u, v = _pixel_grid(w, h)
+    pts = np.empty((len(idx), 3), dtype=np.float64)
+    np.multiply(u[idx] - camera.cx, z, out=pts[:, 0])
+    pts[:, 0] /= camera.fx
+    np.multiply(v[idx] - camera.cy, z, out=pts[:, 1])
+    pts[:, 1] /= camera.fy
+    pts[:, 2] = z
     if world:
         T = camera.T_world_camera
         pts = pts @ T[:3, :3].T + T[:3, 3]

@@ -122,6 +122,36 @@ def _single_sample_renderer_class(pyrender):
             finally:
                 pr.glRenderbufferStorageMultisample, pr.glRenderbufferStorage = multisample, single
 
+        #: set for the segmentation pass: the framebuffer read returns ``(H, W)`` ids, not colours
+        ids_pass = False
+
+        def _read_main_framebuffer(self, scene, flags):
+            if not self.ids_pass:
+                return super()._read_main_framebuffer(scene, flags)
+            # The one-sample buffers are read directly (pyrender first blits them into a second framebuffer, an
+            # identical copy here). Depth is linearised with pyrender's own float32 formula on the whole image at
+            # once (the same values, without its masked copies); the colour is read as RGBA words, whose low
+            # 24 bits are the instance id (encode_ids' little-endian order), so decoding is one mask.
+            width, height = self._main_fb_dims[0], self._main_fb_dims[1]
+            GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self._main_fb_ms)
+            raw = np.frombuffer(GL.glReadPixels(0, 0, width, height, GL.GL_DEPTH_COMPONENT, GL.GL_FLOAT), dtype=np.float32)
+            raw = raw.reshape(height, width)
+            cam = scene.main_camera_node.camera
+            z_near, z_far = float(cam.znear), None if cam.zfar is None else float(cam.zfar)
+            z = raw * np.float32(2.0)  # float32 throughout, each step as pyrender's expression rounds it
+            z -= np.float32(1.0)
+            if z_far is None:
+                np.subtract(np.float32(1.0), z, out=z)
+                np.divide(np.float32(2 * z_near), z, out=z)
+            else:
+                z *= np.float32(z_far - z_near)
+                np.subtract(np.float32(z_far + z_near), z, out=z)
+                np.divide(np.float32(2.0 * z_near * z_far), z, out=z)
+            z[raw == 1.0] = 0.0
+            words = np.frombuffer(GL.glReadPixels(0, 0, width, height, GL.GL_RGBA, GL.GL_UNSIGNED_BYTE), dtype="<i4")
+            ids = words.reshape(height, width) & 0xFFFFFF
+            return ids[::-1].copy(), z[::-1].copy()  # GL's rows run bottom to top
+
     return _SingleSampleRenderer
 
 
@@ -228,10 +258,12 @@ class Renderer:
         flags = self._pyrender.RenderFlags
         self._platform.make_current()
         self._set_camera(camera)
-        color, depth = self._renderer.render(self._scene, flags.SEG | flags.OFFSCREEN, self._seg)
-        mask = decode_ids(color)
-        depth = np.ascontiguousarray(depth, dtype=np.float32)
-        mask = np.where(depth > 0, mask, 0).astype(np.int32)
+        self._renderer.ids_pass = True
+        try:
+            ids, depth = self._renderer.render(self._scene, flags.SEG | flags.OFFSCREEN, self._seg)
+        finally:
+            self._renderer.ids_pass = False
+        mask = np.where(depth > 0, ids, 0).astype(np.int32)
         image = None
         if rgb:
             image, _ = self._renderer.render(self._scene, flags.OFFSCREEN)
