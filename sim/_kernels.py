@@ -211,90 +211,71 @@ class Records:
     non_finite: wp.array(dtype=int)
 
 
-@wp.kernel
-def step(hand: Hand, body: Body, contact: Contact, schedule: Schedule, cloud: Cloud, state: State, records: Records):
-    """One time step of every environment (one thread each); the structs hold everything it reads and writes."""
-    # the structs' fields under the names the step uses
-    palm_lo = hand.palm_lo
-    palm_hi = hand.palm_hi
-    finger_size = hand.finger_size
-    finger_z = hand.finger_z
-    open_width = hand.open_width
-    pivot = hand.pivot
-    mass = body.mass
-    inertia_body = body.inertia_body
-    inertia_body_inv = body.inertia_body_inv
-    mu = body.mu
-    k_point = contact.k_point
-    c_point = contact.c_point
-    friction_k = contact.friction_k
-    friction_c = contact.friction_c
-    touch = contact.touch
-    margin = contact.margin
-    edge_radius = contact.edge_radius
-    skip = contact.skip
-    force_threshold = schedule.force_threshold
-    close_speed = schedule.close_speed
-    dt = schedule.dt
-    n_squeeze = schedule.n_squeeze
-    n_close = schedule.n_close
-    n_shake = schedule.n_shake
-    n_rot = schedule.n_rot
-    n_end = schedule.n_end
-    amp = schedule.amp
-    freq = schedule.freq
-    rot_amp = schedule.rot_amp
-    points = cloud.points
-    env_points = cloud.env_points
-    env_counts = cloud.env_counts
-    env_share = cloud.env_share
-    body_radius = cloud.body_radius
-    x = state.x
-    q = state.q
-    v = state.v
-    w = state.w
-    fingers = state.fingers
-    finger_force = state.finger_force
-    step_index = state.step_index
-    anchors = state.anchors
-    near = state.near
-    near_count = state.near_count
-    scan_x = state.scan_x
-    scan_q = state.scan_q
-    scan_s = state.scan_s
-    pose_closed_x = records.pose_closed_x
-    pose_closed_q = records.pose_closed_q
-    touches = records.touches
-    started_in_collision = records.started_in_collision
-    non_finite = records.non_finite
-    e = wp.tid()
-    k = step_index[e]
-    if k >= n_end or non_finite[e] != 0:
-        return
-    t = float(k) * dt
-    hq, hx, hv, hw = hand_pose(t, float(n_shake) * dt, float(n_rot) * dt, float(n_end) * dt, amp, freq, rot_amp, pivot)
-    hq_inv = wp.quat_inverse(hq)
-    kp = k_point * env_share[e]
-    cp = c_point * env_share[e]
-    kf = friction_k * env_share[e]
-    cf = friction_c * env_share[e]
-
-    # finger velocity controller: close at close_speed while the finger's force is below the threshold; a
-    # finger never opens (FleX's ratchet). With motors that keep squeezing (n_squeeze = n_end) the drive
-    # stays on through the shake, so a finger follows an object that moves.
-    s = fingers[e]
-    ff = finger_force[e]
+@wp.func
+def finger_drive(schedule: Schedule, k: int, s: wp.vec2, ff: wp.vec2):
+    """The fingers' velocities (m/s, < 0 closing) at step ``k``: each closes at the closing speed while its
+    force ``ff`` is below the threshold and it is not fully closed (``s``: each finger's distance from the
+    centre line). A finger never opens (FleX's ratchet). With motors that keep squeezing (``n_squeeze`` =
+    ``n_end``) the drive stays on through the shake, so a finger follows an object that moves."""
     ds = wp.vec2(0.0, 0.0)
-    if k < n_squeeze:
-        if ff[0] < force_threshold and s[0] > 0.0:
-            ds = wp.vec2(-close_speed, ds[1])
-        if ff[1] < force_threshold and s[1] > 0.0:
-            ds = wp.vec2(ds[0], -close_speed)
+    if k < schedule.n_squeeze:
+        if ff[0] < schedule.force_threshold and s[0] > 0.0:
+            ds = wp.vec2(-schedule.close_speed, ds[1])
+        if ff[1] < schedule.force_threshold and s[1] > 0.0:
+            ds = wp.vec2(ds[0], -schedule.close_speed)
+    return ds
 
-    xe = x[e]
-    qe = q[e]
-    ve = v[e]
-    we = w[e]
+
+@wp.func
+def scan_is_due(state: State, cloud: Cloud, e: int, s: wp.vec2, to_hand_origin: wp.vec3, qh: wp.quat, skip: float):
+    """Whether environment ``e`` must scan all its points (1) or only those listed near the hand at its last
+    scan (0). Exact: the last scan listed every point within ``skip`` of the hand's boxes; until the object has
+    moved ``skip`` relative to the hand (a bound: the centre of mass's travel + the rotation angle x the
+    farthest point's radius + the fingers' travel), no other point can touch."""
+    nc = state.near_count[e]
+    if nc < 0:
+        return 1
+    dq = qh * wp.quat_inverse(state.scan_q[e])
+    ang = 2.0 * wp.asin(wp.min(wp.length(wp.vec3(dq[0], dq[1], dq[2])), 1.0))
+    s_scan = state.scan_s[e]
+    travel = wp.max(wp.abs(s[0] - s_scan[0]), wp.abs(s[1] - s_scan[1]))
+    bound = wp.length(to_hand_origin - state.scan_x[e]) + ang * cloud.body_radius[e] + travel
+    if bound < skip - 1.0e-5:
+        return 0
+    return 1
+
+
+@wp.func
+def spring_coulomb(u: wp.vec3, n: wp.vec3, vt: wp.vec3, fn: float, kf: float, cf: float, mu: float, dt: float):
+    """Spring-Coulomb friction of one point: its tangential spring ``u`` (world, m) stretches with the sliding
+    velocity ``vt`` and the force is capped at the friction cone ``mu * fn`` (slip). Returns the friction force
+    (N) and the spring's new extension."""
+    u = u - wp.dot(u, n) * n + vt * dt
+    ft = -kf * u - cf * vt
+    ftn = wp.length(ft)
+    cap = mu * fn
+    if ftn > cap:
+        ft = ft * (cap / ftn)
+        u = -(ft + cf * vt) / kf
+    return ft, u
+
+
+@wp.func
+def contact_forces(
+    hand: Hand, body: Body, contact: Contact, cloud: Cloud, state: State, e: int,
+    hq: wp.quat, hx: wp.vec3, hv: wp.vec3, hw: wp.vec3, s: wp.vec2, ds: wp.vec2,
+    xe: wp.vec3, qe: wp.quat, ve: wp.vec3, we: wp.vec3, dt: float,
+):
+    """The hand's contact on the object of environment ``e`` in the state given (hand pose and velocity, finger
+    positions ``s`` and velocities ``ds``, the object's pose and velocity): the total force (N) and torque about
+    the centre of mass (N m), world frame; each finger's normal force along x (N); whether each finger touches;
+    whether any point penetrates. Updates the points' friction springs and, on a full scan, the near list."""
+    hq_inv = wp.quat_inverse(hq)
+    share = cloud.env_share[e]
+    kp = contact.k_point * share
+    cp = contact.c_point * share
+    kf = contact.friction_k * share
+    cf = contact.friction_c * share
     force = wp.vec3(0.0, 0.0, 0.0)
     torque = wp.vec3(0.0, 0.0, 0.0)
     fr = float(0.0)
@@ -302,49 +283,39 @@ def step(hand: Hand, body: Body, contact: Contact, schedule: Schedule, cloud: Cl
     tr = int(0)
     tl = int(0)
     collided = int(0)
-    th = finger_size[0]
-    hw_y = 0.5 * finger_size[1]
-    r_lo = wp.vec3(s[0] - margin, -hw_y, finger_z[0])
-    r_hi = wp.vec3(s[0] + th, hw_y, finger_z[1])
-    l_lo = wp.vec3(-s[1] - th, -hw_y, finger_z[0])
-    l_hi = wp.vec3(-s[1] + margin, hw_y, finger_z[1])
+    margin = contact.margin
+    touch = contact.touch
+    th = hand.finger_size[0]
+    hw_y = 0.5 * hand.finger_size[1]
+    r_lo = wp.vec3(s[0] - margin, -hw_y, hand.finger_z[0])
+    r_hi = wp.vec3(s[0] + th, hw_y, hand.finger_z[1])
+    l_lo = wp.vec3(-s[1] - th, -hw_y, hand.finger_z[0])
+    l_hi = wp.vec3(-s[1] + margin, hw_y, hand.finger_z[1])
     # object frame -> world and -> hand frame as matrices: two matrix-vector products per point
     rot = wp.quat_to_matrix(qe)
     to_hand = wp.quat_to_matrix(hq_inv) * rot
     to_hand_origin = wp.quat_rotate(hq_inv, xe - hx)
-    # Skipping far points (exact): a full scan lists the points within `skip` of the hand's boxes (grown by
-    # the touch distance); until the object has moved `skip` relative to the hand (a bound: COM travel +
-    # rotation angle * the farthest point's radius + finger travel), only the listed points can touch.
     qh = hq_inv * qe
-    full = int(1)
-    nc = near_count[e]
-    if nc >= 0:
-        dq = qh * wp.quat_inverse(scan_q[e])
-        ang = 2.0 * wp.asin(wp.min(wp.length(wp.vec3(dq[0], dq[1], dq[2])), 1.0))
-        s_scan = scan_s[e]
-        travel = wp.max(wp.abs(s[0] - s_scan[0]), wp.abs(s[1] - s_scan[1]))
-        bound = wp.length(to_hand_origin - scan_x[e]) + ang * body_radius[e] + travel
-        if bound < skip - 1.0e-5:
-            full = 0
-    count = env_counts[e]
+    full = scan_is_due(state, cloud, e, s, to_hand_origin, qh, contact.skip)
+    count = cloud.env_counts[e]
     if full == 0:
-        count = nc
-    grow = touch + skip
+        count = state.near_count[e]
+    grow = touch + contact.skip
     listed = int(0)
     for i in range(count):
         j = i
         if full == 0:
-            j = near[e, i]
-        bj = points[env_points[e, j]]
+            j = state.near[e, i]
+        bj = cloud.points[cloud.env_points[e, j]]
         ph = to_hand * bj + to_hand_origin  # point in the hand frame
-        if full != 0 and _near_any(ph, palm_lo, palm_hi, r_lo, r_hi, l_lo, l_hi, grow):
-            near[e, listed] = j
+        if full != 0 and _near_any(ph, hand.palm_lo, hand.palm_hi, r_lo, r_hi, l_lo, l_hi, grow):
+            state.near[e, listed] = j
             listed = listed + 1
-        u = anchors[e, j]  # the point's static-friction spring extension (world frame)
+        u = state.anchors[e, j]  # the point's static-friction spring extension (world frame)
         in_contact = int(0)
         for b in range(3):
-            lo = palm_lo
-            hi = palm_hi
+            lo = hand.palm_lo
+            hi = hand.palm_hi
             fvel = float(0.0)
             if b == 1:
                 lo = r_lo
@@ -363,7 +334,7 @@ def step(hand: Hand, body: Body, contact: Contact, schedule: Schedule, cloud: Cl
             if b == 0:
                 depth, nh = box_penetration(ph, lo, hi, touch)
             else:
-                depth, nh = rounded_box_penetration(ph, lo, hi, edge_radius, touch)
+                depth, nh = rounded_box_penetration(ph, lo, hi, contact.edge_radius, touch)
             if depth <= 0.0:
                 continue
             if b == 1:
@@ -383,17 +354,9 @@ def step(hand: Hand, body: Body, contact: Contact, schedule: Schedule, cloud: Cl
             fn = wp.max(kp * depth - cp * vn, 0.0)
             vt = v_rel - vn * n
             f = fn * n
-            if in_contact == 0:
-                # spring-Coulomb friction: the tangential spring stretches with the sliding velocity and
-                # is capped at the friction cone (slip)
+            if in_contact == 0:  # one friction spring per point, on its first contact
                 in_contact = 1
-                u = u - wp.dot(u, n) * n + vt * dt
-                ft = -kf * u - cf * vt
-                ftn = wp.length(ft)
-                cap = mu * fn
-                if ftn > cap:
-                    ft = ft * (cap / ftn)
-                    u = -(ft + cf * vt) / kf
+                ft, u = spring_coulomb(u, n, vt, fn, kf, cf, body.mu, dt)
                 f = f + ft
             force = force + f
             torque = torque + wp.cross(r, f)
@@ -402,38 +365,67 @@ def step(hand: Hand, body: Body, contact: Contact, schedule: Schedule, cloud: Cl
             if b == 2:
                 fl = fl + fn * wp.abs(nh[0])
         if in_contact != 0:
-            anchors[e, j] = u
+            state.anchors[e, j] = u
         elif u[0] != 0.0 or u[1] != 0.0 or u[2] != 0.0:
-            anchors[e, j] = wp.vec3(0.0, 0.0, 0.0)  # contact lost: the spring relaxes
-
+            state.anchors[e, j] = wp.vec3(0.0, 0.0, 0.0)  # contact lost: the spring relaxes
     if full != 0:
-        near_count[e] = listed
-        scan_x[e] = to_hand_origin
-        scan_q[e] = qh
-        scan_s[e] = s
-    if k == 0 and collided != 0:
-        started_in_collision[e] = 1
-    # integrate the object (semi-implicit Euler), world inertia from the body inertia
-    ve = ve + force * (dt / mass)
+        state.near_count[e] = listed
+        state.scan_x[e] = to_hand_origin
+        state.scan_q[e] = qh
+        state.scan_s[e] = s
+    return force, torque, fr, fl, tr, tl, collided
+
+
+@wp.func
+def integrate(body: Body, xe: wp.vec3, qe: wp.quat, ve: wp.vec3, we: wp.vec3, force: wp.vec3, torque: wp.vec3, dt: float):
+    """One semi-implicit Euler step of the free object (world inertia from the body inertia, gyroscopic term
+    included): the new position, orientation, velocity and angular velocity."""
+    ve = ve + force * (dt / body.mass)
     wb = wp.quat_rotate_inv(qe, we)
     tb = wp.quat_rotate_inv(qe, torque)
-    wb = wb + inertia_body_inv * (tb - wp.cross(wb, inertia_body * wb)) * dt
+    wb = wb + body.inertia_body_inv * (tb - wp.cross(wb, body.inertia_body * wb)) * dt
     we = wp.quat_rotate(qe, wb)
     xe = xe + ve * dt
     qe = wp.normalize(qe + wp.quat(we[0], we[1], we[2], 0.0) * qe * (0.5 * dt))
+    return xe, qe, ve, we
+
+
+@wp.kernel
+def step(hand: Hand, body: Body, contact: Contact, schedule: Schedule, cloud: Cloud, state: State, records: Records):
+    """One time step of every environment (one thread each): the hand's pose, the finger drive, the contact
+    forces, the object's integration, the records. The structs hold everything it reads and writes."""
+    e = wp.tid()
+    k = state.step_index[e]
+    if k >= schedule.n_end or records.non_finite[e] != 0:
+        return
+    dt = schedule.dt
+    t = float(k) * dt
+    hq, hx, hv, hw = hand_pose(
+        t, float(schedule.n_shake) * dt, float(schedule.n_rot) * dt, float(schedule.n_end) * dt,
+        schedule.amp, schedule.freq, schedule.rot_amp, hand.pivot,
+    )
+    s = state.fingers[e]
+    ds = finger_drive(schedule, k, s, state.finger_force[e])
+    xe = state.x[e]
+    qe = state.q[e]
+    ve = state.v[e]
+    we = state.w[e]
+    force, torque, fr, fl, tr, tl, collided = contact_forces(hand, body, contact, cloud, state, e, hq, hx, hv, hw, s, ds, xe, qe, ve, we, dt)
+    if k == 0 and collided != 0:
+        records.started_in_collision[e] = 1
+    xe, qe, ve, we = integrate(body, xe, qe, ve, we, force, torque, dt)
     s = wp.vec2(wp.max(s[0] + ds[0] * dt, 0.0), wp.max(s[1] + ds[1] * dt, 0.0))
-    finite = wp.isfinite(xe) and wp.isfinite(ve) and wp.isfinite(we) and wp.isfinite(qe)
-    if not finite:
-        non_finite[e] = 1
-    x[e] = xe
-    q[e] = qe
-    v[e] = ve
-    w[e] = we
-    fingers[e] = s
-    finger_force[e] = wp.vec2(fr, fl)
-    touches[e] = wp.vec2(float(tr), float(tl))
-    if k + 1 == n_close:
+    if not (wp.isfinite(xe) and wp.isfinite(ve) and wp.isfinite(we) and wp.isfinite(qe)):
+        records.non_finite[e] = 1
+    state.x[e] = xe
+    state.q[e] = qe
+    state.v[e] = ve
+    state.w[e] = we
+    state.fingers[e] = s
+    state.finger_force[e] = wp.vec2(fr, fl)
+    records.touches[e] = wp.vec2(float(tr), float(tl))
+    if k + 1 == schedule.n_close:
         # the object's pose in the hand frame at the end of closing (the hand is still at rest here)
-        pose_closed_x[e] = xe
-        pose_closed_q[e] = qe
-    step_index[e] = k + 1
+        records.pose_closed_x[e] = xe
+        records.pose_closed_q[e] = qe
+    state.step_index[e] = k + 1

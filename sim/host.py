@@ -11,6 +11,7 @@ import logging
 import os
 import re
 from collections.abc import Callable
+from dataclasses import dataclass
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 
@@ -105,130 +106,206 @@ def _select_points(
     return env_points, kept.astype(np.int32), (area / len(cloud)) * stride.astype(np.float32), radius
 
 
-def _run(
-    mesh_vertices: np.ndarray,
-    mesh_faces: np.ndarray,
-    mass: float,
-    com: np.ndarray,
-    inertia: np.ndarray,
-    friction: float,
-    T_object_gripper: np.ndarray,
-    config: ShakeConfig,
-    gripper: Gripper,
-    device: str,
-) -> dict[str, np.ndarray]:
-    """One batch on one device (runs in this process)."""
+@dataclass(frozen=True)
+class _Object:
+    """The object as one simulation batch takes it: plain arrays, so it crosses process boundaries.
+
+    Attributes:
+        vertices: ``(V, 3)`` float64, object frame (m).
+        faces: ``(F, 3)`` int64.
+        mass: kg.
+        com: ``(3,)`` centre of mass, object frame (m).
+        inertia: ``(3, 3)`` about the centre of mass, object frame (kg m^2).
+        friction: Coulomb coefficient.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    mass: float
+    com: np.ndarray
+    inertia: np.ndarray
+    friction: float
+
+    @classmethod
+    def of(cls, asset) -> _Object:
+        """From an asset (its ``work_mesh``, a large mesh's decimated copy, where it has one)."""
+        mesh = getattr(asset, "work_mesh", asset.mesh)
+        return cls(
+            np.asarray(mesh.vertices, dtype=np.float64),
+            np.asarray(mesh.faces, dtype=np.int64),
+            float(asset.mass),
+            np.asarray(asset.com, dtype=np.float64),
+            np.asarray(asset.inertia, dtype=np.float64),
+            float(asset.friction),
+        )
+
+
+@dataclass
+class _Batch:
+    """One batch of environments built on a Warp device: the step kernel's arguments, the state arrays by
+    name with their initial values, the number of steps, and the object's start (``(N, 3)`` centre of mass and
+    ``(N, 4)`` orientation, x y z w, gripper frame)."""
+
+    args: list
+    arrays: dict
+    initial: dict
+    n_end: int
+    x0: np.ndarray
+    q0: np.ndarray
+
+
+def _schedule(config: ShakeConfig, gripper: Gripper, grip: float, dt: float):
+    """The closing and shaking schedule as the kernel's struct: step indices of each phase's end."""
+    from sim import _kernels
+
+    n_close = int(round(config.close_time(gripper.max_aperture) / dt))
+    n_shake = n_close + int(round(config.settle_time / dt))
+    n_rot = n_shake + int(round(config.shake_time / dt))
+    n_end = n_rot + int(round(config.shake_time / dt))
+    schedule = _kernels.Schedule()
+    schedule.force_threshold, schedule.close_speed, schedule.dt = float(grip), float(config.close_speed), float(dt)
+    schedule.n_close, schedule.n_shake, schedule.n_rot, schedule.n_end = n_close, n_shake, n_rot, n_end
+    schedule.n_squeeze = n_end if config.squeeze == "motor" else n_close
+    schedule.amp, schedule.freq = float(config.shake_amplitude), float(config.shake_frequency)
+    schedule.rot_amp = float(config.rotation_amplitude)
+    return schedule
+
+
+def _hand_body_contact(obj: _Object, config: ShakeConfig, gripper: Gripper, k_point: float, c_point: float) -> tuple:
+    """The kernel's constant structs: the hand's geometry, the object's body and the contact model."""
+    import warp as wp
+
+    from sim import _kernels
+
+    hand = _kernels.Hand()
+    hand.palm_lo, hand.palm_hi = wp.vec3(*gripper.palm_boxes[0, 0]), wp.vec3(*gripper.palm_boxes[0, 1])
+    hand.finger_size = wp.vec3(*gripper.finger_size)
+    hand.finger_z = wp.vec2(gripper.finger_z[0], gripper.finger_z[1] - config.finger_tip_inset)
+    hand.open_width = float(gripper.max_aperture)
+    hand.pivot = wp.vec3(0.0, 0.0, gripper.tcp_depth if config.rotation_pivot is None else config.rotation_pivot)
+    body = _kernels.Body()
+    body.mass = float(obj.mass)
+    body.inertia_body = wp.mat33(*np.asarray(obj.inertia, dtype=np.float32).reshape(-1))
+    body.inertia_body_inv = wp.mat33(*np.linalg.inv(obj.inertia).astype(np.float32).reshape(-1))
+    body.mu = float(obj.friction if config.contact_friction is None else config.contact_friction)
+    contact = _kernels.Contact()
+    contact.k_point, contact.c_point = float(k_point), float(c_point)
+    contact.friction_k = float(k_point * config.friction_stiffness_ratio)
+    contact.friction_c = float(c_point * config.friction_stiffness_ratio)
+    contact.touch, contact.margin = float(config.touch_distance), float(config.finger_margin)
+    contact.edge_radius, contact.skip = float(config.finger_edge_radius), float(config.skip_distance)
+    return hand, body, contact
+
+
+def _build(obj: _Object, T_object_gripper: np.ndarray, config: ShakeConfig, gripper: Gripper) -> _Batch:
+    """Everything one batch needs, on the current Warp device: the surface cloud and each environment's
+    points, the state at the start, the structs. ``T_object_gripper``: ``(N, 4, 4)``."""
     import trimesh
     import warp as wp
 
     from sim import _kernels
 
-    init_warp()
     n = len(T_object_gripper)
-    mesh = trimesh.Trimesh(mesh_vertices, mesh_faces, process=False)
+    mesh = trimesh.Trimesh(obj.vertices, obj.faces, process=False)
     pts, _ = sample_surface(mesh, config.cloud_points, np.random.default_rng(config.seed))
     T_g_o = np.linalg.inv(T_object_gripper)
-    x0 = (T_g_o[:, :3, :3] @ com + T_g_o[:, :3, 3]).astype(np.float32)
+    x0 = (T_g_o[:, :3, :3] @ obj.com + T_g_o[:, :3, 3]).astype(np.float32)
     q0 = Rotation.from_matrix(T_g_o[:, :3, :3]).as_quat().astype(np.float32)  # x, y, z, w
-    with wp.ScopedDevice(device):
-        points = wp.array((pts - com).astype(np.float32), dtype=wp.vec3)  # relative to the centre of mass
-        env_points_wp, env_counts, area_per_point, radius = _select_points(pts, points, T_g_o, gripper, config, float(mesh.area))
-        env_counts_wp = wp.array(env_counts, dtype=int)
-        half = gripper.max_aperture / 2
-        # the state's initial values, in one place: the arrays are made from them and reset to them; a
-        # shape stands for zeros, made and reset on the device (no host array, no copy)
-        initial = {
-            "x": (x0, wp.vec3), "q": (q0, wp.quat), "v": (n, wp.vec3), "w": (n, wp.vec3),
-            "fingers": (np.full((n, 2), half, np.float32), wp.vec2), "finger_force": (n, wp.vec2),
-            "step_index": (n, int), "anchors": (env_points_wp.shape, wp.vec3),
-            "closed_x": (x0, wp.vec3), "closed_q": (q0, wp.quat), "touches": (n, wp.vec2),
-            "started": (n, int), "bad": (n, int),
-            "near": (env_points_wp.shape, int), "near_count": (np.full(n, -1, np.int32), int),
-            "scan_x": (n, wp.vec3), "scan_q": (np.tile(np.float32([0, 0, 0, 1]), (n, 1)), wp.quat),
-            "scan_s": (n, wp.vec2),
-        }
-        st = {k: wp.array(a, dtype=d) if isinstance(a, np.ndarray) else wp.zeros(a, dtype=d) for k, (a, d) in initial.items()}
-        x, q, v, w, fingers, finger_force, step_index, anchors = (st[k] for k in ("x", "q", "v", "w", "fingers", "finger_force", "step_index", "anchors"))
-        closed_x, closed_q, touches, started, bad = (st[k] for k in ("closed_x", "closed_q", "touches", "started", "bad"))
-        grip, k_point, c_point, dt = config.contact(mass)
-        n_close = int(round(config.close_time(gripper.max_aperture) / dt))
-        n_shake = n_close + int(round(config.settle_time / dt))
-        n_rot = n_shake + int(round(config.shake_time / dt))
-        n_end = n_rot + int(round(config.shake_time / dt))
-        # k_point, c_point: stiffness and damping of a point that stands for the whole reference patch; each
-        # environment scales them by the patch fraction its points stand for
-        share = wp.array((area_per_point / config.contact_area).astype(np.float32), dtype=float)
-        hand = _kernels.Hand()
-        hand.palm_lo, hand.palm_hi = wp.vec3(*gripper.palm_boxes[0, 0]), wp.vec3(*gripper.palm_boxes[0, 1])
-        hand.finger_size = wp.vec3(*gripper.finger_size)
-        hand.finger_z = wp.vec2(gripper.finger_z[0], gripper.finger_z[1] - config.finger_tip_inset)
-        hand.open_width = float(gripper.max_aperture)
-        hand.pivot = wp.vec3(0.0, 0.0, gripper.tcp_depth if config.rotation_pivot is None else config.rotation_pivot)
-        body = _kernels.Body()
-        body.mass = float(mass)
-        body.inertia_body = wp.mat33(*np.asarray(inertia, dtype=np.float32).reshape(-1))
-        body.inertia_body_inv = wp.mat33(*np.linalg.inv(inertia).astype(np.float32).reshape(-1))
-        body.mu = float(friction if config.contact_friction is None else config.contact_friction)
-        contact = _kernels.Contact()
-        contact.k_point, contact.c_point = float(k_point), float(c_point)
-        contact.friction_k = float(k_point * config.friction_stiffness_ratio)
-        contact.friction_c = float(c_point * config.friction_stiffness_ratio)
-        contact.touch, contact.margin = float(config.touch_distance), float(config.finger_margin)
-        contact.edge_radius, contact.skip = float(config.finger_edge_radius), float(config.skip_distance)
-        schedule = _kernels.Schedule()
-        schedule.force_threshold, schedule.close_speed, schedule.dt = float(grip), float(config.close_speed), float(dt)
-        schedule.n_close, schedule.n_shake, schedule.n_rot, schedule.n_end = n_close, n_shake, n_rot, n_end
-        schedule.n_squeeze = n_end if config.squeeze == "motor" else n_close
-        schedule.amp, schedule.freq = float(config.shake_amplitude), float(config.shake_frequency)
-        schedule.rot_amp = float(config.rotation_amplitude)
-        cloud = _kernels.Cloud()
-        cloud.points, cloud.env_points, cloud.env_counts = points, env_points_wp, env_counts_wp
-        cloud.env_share, cloud.body_radius = share, radius
-        state = _kernels.State()
-        for k in ("x", "q", "v", "w", "fingers", "finger_force", "step_index", "anchors", "near", "near_count", "scan_x", "scan_q", "scan_s"):
-            setattr(state, k, st[k])
-        records = _kernels.Records()
-        records.pose_closed_x, records.pose_closed_q, records.touches = closed_x, closed_q, touches
-        records.started_in_collision, records.non_finite = started, bad
-        args = [hand, body, contact, schedule, cloud, state, records]
-        launch = lambda: wp.launch(_kernels.step, dim=n, inputs=args)  # noqa: E731
-        # one step to compile and load the kernel (a CUDA graph cannot capture module loading), then back
-        # to the initial state; CPU runs take the same path, so the reset is exercised by every test
-        launch()
-        for k, (a, _) in initial.items():
-            if isinstance(a, np.ndarray):
-                st[k].assign(a)
-            else:
-                st[k].zero_()
-        if wp.get_device().is_cuda:
-            with wp.ScopedCapture() as capture:
-                for _ in range(n_end):
-                    launch()
-            wp.capture_launch(capture.graph)
+    points = wp.array((pts - obj.com).astype(np.float32), dtype=wp.vec3)  # relative to the centre of mass
+    env_points_wp, env_counts, area_per_point, radius = _select_points(pts, points, T_g_o, gripper, config, float(mesh.area))
+    half = gripper.max_aperture / 2
+    # the state's initial values, in one place: the arrays are made from them and reset to them; a shape
+    # stands for zeros, made and reset on the device (no host array, no copy)
+    initial = {
+        "x": (x0, wp.vec3), "q": (q0, wp.quat), "v": (n, wp.vec3), "w": (n, wp.vec3),
+        "fingers": (np.full((n, 2), half, np.float32), wp.vec2), "finger_force": (n, wp.vec2),
+        "step_index": (n, int), "anchors": (env_points_wp.shape, wp.vec3),
+        "closed_x": (x0, wp.vec3), "closed_q": (q0, wp.quat), "touches": (n, wp.vec2),
+        "started": (n, int), "bad": (n, int),
+        "near": (env_points_wp.shape, int), "near_count": (np.full(n, -1, np.int32), int),
+        "scan_x": (n, wp.vec3), "scan_q": (np.tile(np.float32([0, 0, 0, 1]), (n, 1)), wp.quat),
+        "scan_s": (n, wp.vec2),
+    }
+    st = {k: wp.array(a, dtype=d) if isinstance(a, np.ndarray) else wp.zeros(a, dtype=d) for k, (a, d) in initial.items()}
+    grip, k_point, c_point, dt = config.contact(obj.mass)
+    schedule = _schedule(config, gripper, grip, dt)
+    hand, body, contact = _hand_body_contact(obj, config, gripper, k_point, c_point)
+    # k_point, c_point: stiffness and damping of a point that stands for the whole reference patch; each
+    # environment scales them by the patch fraction its points stand for
+    cloud = _kernels.Cloud()
+    cloud.points, cloud.env_points, cloud.env_counts = points, env_points_wp, wp.array(env_counts, dtype=int)
+    cloud.env_share = wp.array((area_per_point / config.contact_area).astype(np.float32), dtype=float)
+    cloud.body_radius = radius
+    state = _kernels.State()
+    for k in ("x", "q", "v", "w", "fingers", "finger_force", "step_index", "anchors", "near", "near_count", "scan_x", "scan_q", "scan_s"):
+        setattr(state, k, st[k])
+    records = _kernels.Records()
+    records.pose_closed_x, records.pose_closed_q, records.touches = st["closed_x"], st["closed_q"], st["touches"]
+    records.started_in_collision, records.non_finite = st["started"], st["bad"]
+    return _Batch([hand, body, contact, schedule, cloud, state, records], st, initial, schedule.n_end, x0, q0)
+
+
+def _simulate(batch: _Batch) -> None:
+    """Run every step of a batch on its device: one launch per step, captured as one CUDA graph on CUDA."""
+    import warp as wp
+
+    from sim import _kernels
+
+    n = len(batch.x0)
+    launch = lambda: wp.launch(_kernels.step, dim=n, inputs=batch.args)  # noqa: E731
+    # one step to compile and load the kernel (a CUDA graph cannot capture module loading), then back to
+    # the initial state; CPU runs take the same path, so the reset is exercised by every test
+    launch()
+    for k, (a, _) in batch.initial.items():
+        if isinstance(a, np.ndarray):
+            batch.arrays[k].assign(a)
         else:
-            for _ in range(n_end):
+            batch.arrays[k].zero_()
+    if wp.get_device().is_cuda:
+        with wp.ScopedCapture() as capture:
+            for _ in range(batch.n_end):
                 launch()
-        wp.synchronize()
-        xe, qe = x.numpy(), q.numpy()
-        xc, qc = closed_x.numpy(), closed_q.numpy()
-        tch = touches.numpy()
-        opening = fingers.numpy().sum(axis=1)
-        non_finite = bad.numpy().astype(bool) | ~np.isfinite(xe).all(axis=1)
+        wp.capture_launch(capture.graph)
+    else:
+        for _ in range(batch.n_end):
+            launch()
+    wp.synchronize()
+
+
+def _qualities(batch: _Batch, obj: _Object, config: ShakeConfig) -> dict[str, np.ndarray]:
+    """One run's quality arrays (``(N,)`` each, :data:`_RUN_KEYS`) from a simulated batch's end state."""
+    st = batch.arrays
+    xe, qe = st["x"].numpy(), st["q"].numpy()
+    xc, qc = st["closed_x"].numpy(), st["closed_q"].numpy()
+    tch = st["touches"].numpy()
+    opening = st["fingers"].numpy().sum(axis=1)
+    non_finite = st["bad"].numpy().astype(bool) | ~np.isfinite(xe).all(axis=1)
     if config.success_test == "opening":  # FleX's: the object still holds the fingers apart
         held = (opening > config.success_min_opening) & ~non_finite
     else:  # ACRONYM's: the object still touches both fingers
         held = (tch[:, 0] > 0) & (tch[:, 1] > 0) & ~non_finite
     # linear motion of the object frame's origin (the pose ACRONYM stores), not of the centre of mass
-    x0, xc, xe = _origin(x0, q0, com), _origin(xc, qc, com), _origin(xe, qe, com)
+    x0, xc, xe = _origin(batch.x0, batch.q0, obj.com), _origin(xc, qc, obj.com), _origin(xe, qe, obj.com)
     return {
         "object_in_gripper": held.astype(np.int64),
         "object_motion_during_closing_linear": np.linalg.norm(xc - x0, axis=1).astype(np.float64),
-        "object_motion_during_closing_angular": _angle(qc, q0).astype(np.float64),
+        "object_motion_during_closing_angular": _angle(qc, batch.q0).astype(np.float64),
         "object_motion_during_shaking_linear": np.where(non_finite, np.inf, np.linalg.norm(xe - xc, axis=1)).astype(np.float64),
         "object_motion_during_shaking_angular": np.where(non_finite, np.inf, _angle(qe, qc)).astype(np.float64),
-        "started_in_collision": started.numpy().astype(np.int64),
+        "started_in_collision": st["started"].numpy().astype(np.int64),
         "non_finite": non_finite.astype(np.int64),
     }
+
+
+def _run(obj: _Object, T_object_gripper: np.ndarray, config: ShakeConfig, gripper: Gripper, device: str) -> dict[str, np.ndarray]:
+    """One batch on one device, in this process: build, simulate, read the qualities."""
+    import warp as wp
+
+    init_warp()
+    with wp.ScopedDevice(device):
+        batch = _build(obj, T_object_gripper, config, gripper)
+        _simulate(batch)
+        return _qualities(batch, obj, config)
 
 
 def _check_gripper(gripper: Gripper) -> None:
@@ -344,17 +421,9 @@ def _perturbation(T: np.ndarray, config: ShakeConfig, trial: int) -> np.ndarray:
 def _run_all(asset, T, config, gripper, device, workers, batch, progress) -> dict[str, np.ndarray]:
     """One simulation run of every grasp in ``T``: one batch on CUDA, chunks over processes on CPU."""
     n = len(T)
-    mesh = getattr(asset, "work_mesh", asset.mesh)  # a large mesh's decimated copy, where the asset has one
-    common = (
-        np.asarray(mesh.vertices, dtype=np.float64),
-        np.asarray(mesh.faces, dtype=np.int64),
-        float(asset.mass),
-        np.asarray(asset.com, dtype=np.float64),
-        np.asarray(asset.inertia, dtype=np.float64),
-        float(asset.friction),
-    )
+    obj = _Object.of(asset)
     if not device.startswith("cpu"):
-        out = _run(*common, T, config, gripper, device)
+        out = _run(obj, T, config, gripper, device)
         if progress:
             progress(n)
         return out
@@ -363,12 +432,12 @@ def _run_all(asset, T, config, gripper, device, workers, batch, progress) -> dic
     if workers == 1:
         parts = []
         for c in chunks:
-            parts.append(_run(*common, c, config, gripper, "cpu"))
+            parts.append(_run(obj, c, config, gripper, "cpu"))
             if progress:
                 progress(sum(len(p["object_in_gripper"]) for p in parts))
     else:
         with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-            futures = [pool.submit(_run, *common, c, config, gripper, "cpu") for c in chunks]
+            futures = [pool.submit(_run, obj, c, config, gripper, "cpu") for c in chunks]
             parts = []
             for f in futures:
                 parts.append(f.result())
