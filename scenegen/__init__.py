@@ -12,14 +12,14 @@ import importlib
 #: Where each public name lives (loaded on first use, so that ``scenegen --help`` and the light commands do not
 #: pay for trimesh, scipy and the rest).
 _HOMES = {
-    "scenegen.assets": ("ObjectAsset", "load_mesh"),
+    "scenegen.assets": ("ObjectAsset", "ObjectOptions", "load_mesh"),
     "scenegen.dataset_files": ("Dataset", "DatasetScene"),
     "scenegen.demo": ("DEMO_OBJECTS", "demo_asset", "demo_table"),
     "scenegen.errors": ("DatasetError", "MeshError", "PlacementError", "SceneFileError", "ScenegenError", "SupportError", "UsageError", "ViewFileError"),
     "scenegen.placement": ("PlacementFailure", "PlacementOptions"),
     "scenegen.scene": ("Scene", "SceneGrasps", "SceneObject", "add_scene_grasps", "make_scene"),
     "scenegen.scene_io": ("export_scene_mesh", "load_scene", "save_scene"),
-    "scenegen.sources": ("ObjectOptions", "expand_sources", "load_asset"),
+    "scenegen.sources": ("expand_sources", "load_asset"),
     "scenegen.support": ("SupportSurface", "find_support_surfaces"),
 }
 _HOME_OF = {name: module for module, names in _HOMES.items() for name in names}

@@ -21,6 +21,7 @@ from scenegen.errors import MeshError, UsageError
 
 __all__ = [
     "ObjectAsset",
+    "ObjectOptions",
     "load_mesh",
     "check_mesh",
     "repair_mesh",
@@ -64,6 +65,22 @@ def _by_content(build):
         return self._cache[build.__name__]
 
     return property(get)
+
+
+@dataclass(frozen=True)
+class ObjectOptions:
+    """How object meshes are loaded: the scale (at most one of ``scale``, a factor; ``size``, the longest
+    side in m; ``random_size``, drawn from :data:`SIZE_RANGE`), ``repair``, ``keep_largest`` body, and the
+    ``mesh_root`` that ACRONYM files' ``object/file`` paths are relative to. The one record that every loader
+    (:func:`scenegen.sources.load_asset`, :func:`scenegen.demo.demo_asset`) and command takes and that
+    datasets store."""
+
+    scale: float | None = None
+    size: float | None = None
+    random_size: bool = False
+    repair: bool = False
+    keep_largest: bool = False
+    mesh_root: str | None = None
 
 
 @dataclass(eq=False)

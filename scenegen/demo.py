@@ -6,12 +6,13 @@ its base on z = 0.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import numpy as np
 import trimesh
 
-from scenegen.assets import ObjectAsset, check_mesh, choose_scale
+from scenegen.assets import ObjectAsset, ObjectOptions, check_mesh, choose_scale
 from scenegen.errors import MeshError
 
 __all__ = ["DEMO_OBJECTS", "demo_mesh", "demo_asset", "demo_table"]
@@ -110,15 +111,17 @@ def demo_mesh(name: str) -> trimesh.Trimesh:
 
 def demo_asset(
     name: str,
+    options: ObjectOptions | None = None,
     *,
-    scale: float | None = None,
-    size: float | None = None,
-    random_size: bool = False,
     rng: np.random.Generator | None = None,
+    **fields,
 ) -> ObjectAsset:
-    """The demo asset ``name`` as an :class:`ObjectAsset` (source ``demo:<name>``)."""
+    """The demo asset ``name`` as an :class:`ObjectAsset` (source ``demo:<name>``), scaled by ``options``
+    (its scale fields; ``**fields`` override them, e.g. ``demo_asset("box", size=0.1)``); ``rng`` draws a
+    random size."""
+    o = dataclasses.replace(options or ObjectOptions(), **fields) if fields else options or ObjectOptions()
     mesh = demo_mesh(name)
-    factor = choose_scale(mesh, scale=scale, size=size, random_size=random_size, rng=rng, where=f"demo:{name}")
+    factor = choose_scale(mesh, scale=o.scale, size=o.size, random_size=o.random_size, rng=rng, where=f"demo:{name}")
     mesh.apply_scale(factor)
     return ObjectAsset(name=name, mesh=mesh, source=f"demo:{name}", scale=factor)
 

@@ -1,38 +1,32 @@
-"""Object sources: the one resolver of ``demo:NAME``, mesh files, ACRONYM ``.h5`` files and folders,
-and the object-options record every command loads with."""
+"""Object sources: the one resolver of ``demo:NAME``, mesh files, ACRONYM ``.h5`` files and folders, loading
+each with an :class:`scenegen.assets.ObjectOptions` record."""
 
 from __future__ import annotations
 
 import logging
 import os
-from dataclasses import dataclass
+import dataclasses
 from pathlib import Path
 
 import numpy as np
 
 from labels import read_grasp_file
-from scenegen.assets import DEFAULT_DENSITY, DEFAULT_FRICTION, PLAUSIBLE_SIZE, ObjectAsset, choose_scale, load_mesh
+from scenegen.assets import DEFAULT_DENSITY, DEFAULT_FRICTION, PLAUSIBLE_SIZE, ObjectAsset, ObjectOptions, choose_scale, load_mesh
 from scenegen.demo import demo_asset, demo_mesh
 from scenegen.errors import MeshError, UsageError
 
-__all__ = ["ObjectOptions", "load_asset", "expand_sources", "relative_mesh_file"]
+__all__ = ["load_asset", "expand_sources", "relative_mesh_file"]
 
 log = logging.getLogger(__name__)
 
 
 def load_asset(
     path: str | os.PathLike[str],
+    options: ObjectOptions | None = None,
     *,
-    mesh_root: str | os.PathLike[str] | None = None,
-    scale: float | None = None,
-    size: float | None = None,
-    random_size: bool = False,
     rng: np.random.Generator | None = None,
-    repair: bool = False,
-    keep_largest: bool = False,
-    density: float = DEFAULT_DENSITY,
-    friction: float = DEFAULT_FRICTION,
     name: str | None = None,
+    **fields,
 ) -> ObjectAsset:
     """Load an object from any source: ``demo:NAME``, a mesh file or an ACRONYM grasp file.
 
@@ -41,12 +35,24 @@ def load_asset(
     ``mesh_root`` (default: the folder above the grasp file's folder, the dataset's layout).
     ``demo:<name>`` loads a built-in demo asset.
 
+    Args:
+        options: how the object is loaded (default :class:`ObjectOptions`'s defaults).
+        rng: the size draw of ``options.random_size`` (required then).
+        name: the asset's name (default: the file name up to its first ``_``).
+        **fields: :class:`ObjectOptions` fields that override ``options`` (``load_asset(p, scale=0.025)``).
+
+    Density and friction are a grasp file's own, else :data:`DEFAULT_DENSITY` and :data:`DEFAULT_FRICTION`
+    (``dataclasses.replace(asset, density=...)`` for others).
+
     Raises:
         MeshError, labels.GraspFileError, ValueError: bad files or options, naming the file.
     """
+    o = dataclasses.replace(options or ObjectOptions(), **fields) if fields else options or ObjectOptions()
+    scale, size, random_size, repair, keep_largest = o.scale, o.size, o.random_size, o.repair, o.keep_largest
+    density, friction = DEFAULT_DENSITY, DEFAULT_FRICTION
     text = str(path)
     if text.startswith("demo:"):
-        return demo_asset(text[5:], scale=scale, size=size, random_size=random_size, rng=rng)
+        return demo_asset(text[5:], o, rng=rng)
     path = Path(path)
     grasps = None
     mesh_file = None
@@ -56,7 +62,7 @@ def load_asset(
         if gf.object.file.startswith("demo:"):
             mesh = demo_mesh(gf.object.file[5:])
         else:
-            root = Path(mesh_root) if mesh_root is not None else path.resolve().parent.parent
+            root = Path(o.mesh_root) if o.mesh_root is not None else path.resolve().parent.parent
             # the options the grasp file's object was made with, so the same object is rebuilt
             keep_largest, repair = keep_largest or gf.object.keep_largest, repair or gf.object.repair
             mesh = load_mesh(gf.object.mesh_path(root), keep_largest=keep_largest, repair=repair)
@@ -100,36 +106,6 @@ def load_asset(
         keep_largest=bool(keep_largest),
         repair=bool(repair),
     )
-
-
-@dataclass(frozen=True)
-class ObjectOptions:
-    """How object meshes are loaded: scale (one of scale / size / random_size), repair, keep the largest
-    body, mesh root. The one record every command (make-scene, make-dataset, sample-grasps) loads with."""
-
-    scale: float | None = None
-    size: float | None = None
-    random_size: bool = False
-    repair: bool = False
-    keep_largest: bool = False
-    mesh_root: str | None = None
-
-    def load(self, source: str | os.PathLike[str], *, rng: np.random.Generator | None = None) -> ObjectAsset:
-        """Load one object source (mesh file, ACRONYM .h5, ``demo:NAME``) with these options.
-
-        Args:
-            rng: the size draw of ``random_size`` (required then).
-        """
-        return load_asset(
-            source,
-            mesh_root=self.mesh_root,
-            scale=self.scale,
-            size=self.size,
-            random_size=self.random_size,
-            rng=rng,
-            repair=self.repair,
-            keep_largest=self.keep_largest,
-        )
 
 
 def expand_sources(items: list[str] | None, default: tuple[str, ...], suffixes: tuple[str, ...]) -> tuple[str, ...]:

@@ -286,3 +286,15 @@ def test_derived_values_follow_the_mesh_and_records_carry_no_library_objects():
 
     assert not live(asset) and not live(scene)
     pickle.loads(pickle.dumps(scene))  # plain data all the way down
+
+
+def test_loaders_take_one_options_record_and_fields_override_it():
+    from scenegen.assets import ObjectOptions
+
+    o = ObjectOptions(size=0.1)
+    assert demo_asset("box", o).mesh.extents.max() == pytest.approx(0.1)
+    assert load_asset("demo:box", o).mesh.extents.max() == pytest.approx(0.1)
+    assert load_asset("demo:box", o, size=0.2).mesh.extents.max() == pytest.approx(0.2)
+    assert load_asset("demo:box", size=0.2).scale == demo_asset("box", ObjectOptions(size=0.2)).scale
+    with pytest.raises(TypeError, match="colour"):
+        load_asset("demo:box", colour="red")

@@ -91,7 +91,7 @@ def reference_set(
     (``skipped``) and the rest go on."""
     from tqdm import tqdm
 
-    from scenegen.sources import ObjectOptions
+    from scenegen.sources import load_asset
     from labels import read_grasp_file
     from sim.calibration import model_inputs
 
@@ -104,7 +104,7 @@ def reference_set(
             ref = gf.grasps.qualities.get(source, {})
             if metric not in ref:
                 raise GraspFileError(f"{path}: no reference labels grasps/qualities/{source}/{metric}")
-            asset = ObjectOptions(mesh_root=mesh_root).load(path)
+            asset = load_asset(path, mesh_root=mesh_root)
             idx = _subsample(len(gf.grasps), num, seed)
             T = gf.grasps.transforms[idx]
             t0 = time.perf_counter()

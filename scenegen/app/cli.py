@@ -72,7 +72,7 @@ def _add_object_options(p: argparse.ArgumentParser) -> None:
 
 
 def _object_options(args):
-    from scenegen.sources import ObjectOptions
+    from scenegen.assets import ObjectOptions
 
     return ObjectOptions(
         scale=args.object_scale,
@@ -525,7 +525,7 @@ def _label(jobs, **kwargs) -> int:
 def _label_grasps(args) -> int:
     from labels import read_grasp_file
     from scenegen.app.labelling import label_job
-    from scenegen.sources import ObjectOptions, expand_sources
+    from scenegen.sources import expand_sources, load_asset
 
     _check_device_flag(args.device)
     calibration = None
@@ -538,7 +538,7 @@ def _label_grasps(args) -> int:
     for path in paths:
         try:
             gf = read_grasp_file(path)
-            asset = ObjectOptions(mesh_root=args.mesh_root).load(path)  # plus the options the file records
+            asset = load_asset(path, mesh_root=args.mesh_root)  # plus the options the file records
         except (ValueError, OSError) as e:  # one bad file is reported; the others are labelled
             if len(paths) == 1:
                 raise
@@ -555,7 +555,7 @@ def _label_grasps(args) -> int:
 
 def _sample_grasps(args) -> int:
     from scenegen.app.pipeline import grasp_file_for, sample_object_grasps
-    from scenegen.sources import relative_mesh_file
+    from scenegen.sources import load_asset, relative_mesh_file
     from labels import panda, write_grasp_file
 
     _refuse_overwriting_inputs({"--out": args.out}, [args.mesh])
@@ -566,7 +566,7 @@ def _sample_grasps(args) -> int:
     out = Path(args.out)
     rng = np.random.default_rng(args.seed)
     o = _object_options(args)
-    asset = o.load(args.mesh, rng=rng)
+    asset = load_asset(args.mesh, o, rng=rng)
     root = Path(o.mesh_root) if o.mesh_root else out.resolve().parent.parent
     mesh_file = relative_mesh_file(args.mesh, root)
     gripper = panda(args.hand)

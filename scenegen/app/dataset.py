@@ -36,7 +36,8 @@ from labels import HAND_MODELS, HandModel, panda
 from scenegen.dataset_files import FORMAT_VERSION, Manifest, ManifestJournal, file_sha256, scene_verified
 from scenegen.errors import DatasetError, ScenegenError, UsageError
 from scenegen.placement import PlacementOptions
-from scenegen.sources import ObjectOptions
+from scenegen.assets import ObjectOptions
+from scenegen.sources import load_asset
 from scenegen.app.seeds import scene_streams
 
 __all__ = ["DatasetSpec", "SceneJob", "generate_dataset", "scene_seed"]
@@ -134,7 +135,7 @@ def _object_task(job: tuple[str, dict, str]) -> dict:
 
     out, spec_json, source = job
     spec = DatasetSpec.from_json(spec_json)
-    asset = spec.object_options.load(source)  # not random_size: that has no objects phase
+    asset = load_asset(source, spec.object_options)  # not random_size: that has no objects phase
     path = Path(out) / "objects" / f"{_object_key(source)}.h5"
     if asset.grasps is not None:  # an ACRONYM file brings its own
         return {"source": source, "file": None, "scale": asset.scale}

@@ -14,7 +14,8 @@ import numpy as np
 
 from labels import GraspFile, GraspSamplingError, GraspSet, Gripper, HandModel, ObjectInfo, panda, sample_antipodal
 from scenegen.assets import ObjectAsset
-from scenegen.sources import ObjectOptions, load_asset
+from scenegen.assets import ObjectOptions
+from scenegen.sources import load_asset
 from scenegen.demo import DEMO_OBJECTS
 from scenegen.errors import UsageError
 from scenegen.app.seeds import scene_streams
@@ -143,7 +144,7 @@ def _load_objects(request: SceneRequest, rng: np.random.Generator, asset_cache: 
     for src in picks:
         key = (src, o)
         if o.random_size or key not in cache:
-            asset = o.load(src, rng=rng)
+            asset = load_asset(src, o, rng=rng)
             if o.random_size:
                 assets.append(asset)
                 continue
