@@ -1,7 +1,9 @@
 """The ``scenegen`` command line.
 
-Subcommands: ``make-scene``, ``sample-grasps``; each prints a short summary and exits non-zero with a
-one-line error (no traceback) on bad input.
+Subcommands: ``make-scene``, ``render``, ``sample-grasps``, ``make-dataset``, ``export``, ``stats``, ``view``,
+``label-grasps`` and ``calibrate``. This module only parses arguments, calls the application floor
+(:mod:`scenegen.app.pipeline`, ``dataset``, ``labelling``, ``calibrate``, ``views``, ``cgn``, ``stats``) and
+prints; each subcommand prints a short summary, and exits 2 with a one-line error (no traceback) on bad input.
 """
 
 from __future__ import annotations
