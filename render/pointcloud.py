@@ -21,6 +21,22 @@ def _pixel_grid(w: int, h: int) -> tuple[np.ndarray, np.ndarray]:
     return grid
 
 
+#: Rows per matrix product in :func:`_rigid_transform`: small enough that OpenBLAS runs each product on one
+#: thread (a large one is split over threads, which on a busy 2-core machine took 35 ms instead of 2 ms for
+#: 80,000 points); each element's arithmetic is the same, so the results are bit-identical.
+_ROWS = 4096
+
+
+def _rigid_transform(pts: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """``pts (N, 3) @ T[:3, :3].T + T[:3, 3]`` (float64), in blocks of :data:`_ROWS` rows."""
+    out = np.empty_like(pts)
+    rt = T[:3, :3].T
+    for s in range(0, len(pts), _ROWS):
+        np.matmul(pts[s : s + _ROWS], rt, out=out[s : s + _ROWS])
+    out += T[:3, 3]
+    return out
+
+
 def backproject(depth: np.ndarray, camera: Camera, *, world: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Back-project a metric depth image.
 
@@ -45,8 +61,7 @@ def backproject(depth: np.ndarray, camera: Camera, *, world: bool = True) -> tup
     pts[:, 1] /= camera.fy
     pts[:, 2] = z
     if world:
-        T = camera.T_world_camera
-        pts = pts @ T[:3, :3].T + T[:3, 3]
+        pts = _rigid_transform(pts, camera.T_world_camera)
     return pts.astype(np.float32), idx
 
 
