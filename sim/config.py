@@ -154,6 +154,25 @@ class ShakeConfig:
             raise ValueError(f"ShakeConfig.trials must be a whole number, got {self.trials}")
         object.__setattr__(self, "trials", int(self.trials))  # 5.0 or numpy's 5 -> 5
 
+    @classmethod
+    def flex(cls, **overrides) -> ShakeConfig:
+        """FleX's Grasping scene's protocol, as far as this model goes (``docs/sim.md``, "FleX's protocol"):
+
+        - fingers closing at 0.02 m/s (the scene's ``gripperSqueezeSpeed``) under a 10 N drive limit
+          (``forceLimitInNewton``) that stays on through the shake (``squeeze="motor"``, ``grip_force=10``);
+        - a translation of +-2 cm along the approach axis, then a rotation of +-pi/16 about the gripper's x axis
+          through the hand's base (``rotation_pivot=0``), about 1 Hz, 3 s each: the scene adds
+          ``pi/T sin(pi t/T) dx`` per 1/60 s frame, 30 frames per swing, 5 swings and two halves per phase.
+
+        The rest (the fingers' ratchet, no gravity) is the same in every configuration; ACRONYM's success test
+        (the object touches both fingers) stays. Against FleX's labels (one run, 50 grasps per file, one session's
+        run): fit half 0.822 against the defaults' 0.787, check half 0.734 against 0.721, at about a thirteenth of
+        the defaults' speed (5.9 against 79 grasps/s there): a preset, not the default. ``overrides`` replace
+        fields (e.g. ``trials=1``)."""
+        fields = dict(close_speed=0.02, squeeze="motor", grip_force=10.0, shake_amplitude=0.02, shake_frequency=1.0,
+                      shake_time=3.0, rotation_amplitude=float(np.pi / 16), rotation_pivot=0.0)
+        return cls(**{**fields, **overrides})
+
     def contact(self, mass: float) -> tuple[float, float, float, float]:
         """The grip and contact constants for an object of ``mass`` (kg): the force a finger stops at (N),
         the normal stiffness (N/m) and damping (N s/m) of a patch of ``contact_area``, and the time step (s)."""

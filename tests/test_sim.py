@@ -54,6 +54,20 @@ def test_box_across_parallel_faces_holds_and_slips_without_friction():
     assert slick["object_motion_during_shaking_linear"][0] > 0.01  # left behind by the hand
 
 
+def test_flex_preset_holds_a_squeezed_cube_and_drops_a_slick_one():
+    """ShakeConfig.flex(): FleX's scene's drive (0.02 m/s under a 10 N limit that stays on) and its gentle shake
+    about the hand's base: the cube across its faces is held and moves with the hand; without friction the
+    10 N squeeze does not hold it through the shake."""
+    cfg = ShakeConfig.flex(cloud_points=6000, points=512, trials=1)
+    assert cfg.squeeze == "motor" and cfg.grip_force == 10.0 and cfg.rotation_pivot == 0.0
+    assert cfg.shake_amplitude == 0.02 and cfg.rotation_amplitude == pytest.approx(np.pi / 16)
+    held = shake(Body(CUBE), _grasp(0.01)[None], config=cfg)
+    assert held["object_in_gripper"].tolist() == [1] and held["non_finite"].sum() == 0
+    assert held["object_motion_during_shaking_linear"][0] < 0.005
+    slick = shake(Body(CUBE, friction=0.0), _grasp(0.01)[None], config=cfg)
+    assert slick["object_in_gripper"].tolist() == [0]
+
+
 def test_grip_in_newtons_loads_heavy_objects_more():
     """With ShakeConfig.grip_force the fingers stop at that force whatever the object's mass: a 9.6 g cube
     holds through the shake, the same cube at 1 kg (its inertia in the shake far beyond 2 * mu * 1 N) slips
