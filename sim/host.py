@@ -20,6 +20,7 @@ from scipy.spatial.transform import Rotation
 
 from labels import GraspSet, Gripper, panda
 from labels.antipodal import sample_surface
+from labels.processes import watch_parent
 from labels.warp_init import init_warp
 from sim.config import ShakeConfig
 
@@ -436,7 +437,8 @@ def _run_all(asset, T, config, gripper, device, workers, batch, progress) -> dic
             if progress:
                 progress(sum(len(p["object_in_gripper"]) for p in parts))
     else:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        # each worker ends when this process does, however it ends (a killed labelling run leaves no workers)
+        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=watch_parent, initargs=(os.getpid(),)) as pool:
             futures = [pool.submit(_run, obj, c, config, gripper, "cpu") for c in chunks]
             parts = []
             for f in futures:

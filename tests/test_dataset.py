@@ -327,6 +327,32 @@ def test_workers_end_when_the_main_process_is_killed(tmp_path):
             proc.kill()
 
 
+def test_simulator_workers_end_when_label_grasps_is_killed(tmp_path):
+    """The shake simulator's CPU worker pool has the same watchdog: SIGKILL of label-grasps ends its workers."""
+    g = tmp_path / "box.h5"
+    r = subprocess.run([sys.executable, "-m", "scenegen.app.cli", "sample-grasps", "demo:box", "--grasps", "200", "--out", str(g)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    proc = subprocess.Popen([sys.executable, "-m", "scenegen.app.cli", "label-grasps", str(g), "--workers", "2", "--chunk", "200"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        t0 = time.time()
+        workers: list[int] = []
+        while time.time() - t0 < 120 and len(workers) < 2:  # 200 grasps x 5 runs = two batches of 512: two workers
+            workers = [c for c in _children(proc.pid) if "spawn_main" in open(f"/proc/{c}/cmdline").read().replace("\0", " ")]
+            time.sleep(0.1)
+        assert len(workers) == 2, "the labelling never started its 2 workers"
+        proc.kill()
+        proc.wait()
+        t0 = time.time()
+        while time.time() - t0 < 30 and any(_alive(w) for w in workers):
+            time.sleep(0.1)
+        assert not any(_alive(w) for w in workers), "simulator workers outlived their run"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
 def test_a_refused_contact_graspnet_export_leaves_nothing(reference, tmp_path):
     r = subprocess.run([sys.executable, "-m", "scenegen.app.cli", "export", str(reference), "--format", "contact-graspnet",
                         "--out", str(tmp_path / "cgn")], capture_output=True, text=True, timeout=120)

@@ -147,7 +147,8 @@ def test_view_command_serves_and_stops_on_ctrl_c(scene_path):
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    proc = subprocess.Popen([sys.executable, "-m", "scenegen.app.cli", "view", str(scene_path), "--port", str(port)],
+    # faulthandler: a hang shows the child's stacks (SIGABRT below)
+    proc = subprocess.Popen([sys.executable, "-X", "faulthandler", "-m", "scenegen.app.cli", "view", str(scene_path), "--port", str(port)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         line = ""
@@ -158,7 +159,11 @@ def test_view_command_serves_and_stops_on_ctrl_c(scene_path):
         html = urllib.request.urlopen(f"http://127.0.0.1:{port}", timeout=10).read()
         assert b"<html" in html.lower()
         proc.send_signal(signal.SIGINT)
-        rc = proc.wait(timeout=30)
+        try:
+            rc = proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.send_signal(signal.SIGABRT)
+            pytest.fail(f"view did not stop 30 s after Ctrl-C; its threads:\n{proc.communicate(timeout=30)[0][-8000:]}")
         assert rc == 0, (rc, proc.stdout.read())
     finally:
         if proc.poll() is None:

@@ -48,27 +48,11 @@ def _one_thread_per_worker(parent: int) -> None:
     thread, however the parent ended, SIGKILL included)."""
     import os
 
+    from labels.processes import watch_parent
+
     for var in _THREAD_VARS:
         os.environ.setdefault(var, "1")
-    _watch_parent(parent)  # the parent's pid, from the parent: it may already be gone by now
-
-
-def _watch_parent(parent: int, period: float = 0.5) -> None:
-    """Exit this process soon after ``parent`` is gone (it is re-parented then): a daemon thread polls."""
-    import os
-    import threading
-    import time
-
-    if os.getppid() != parent:
-        os._exit(1)
-
-    def watch() -> None:
-        while True:
-            time.sleep(period)
-            if os.getppid() != parent:
-                os._exit(1)
-
-    threading.Thread(target=watch, name="scenegen-parent-watch", daemon=True).start()
+    watch_parent(parent)  # the parent's pid, from the parent: it may already be gone by now
 
 
 class LocalExecutor:
