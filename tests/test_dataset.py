@@ -308,20 +308,26 @@ def test_workers_end_when_the_main_process_is_killed(tmp_path):
     out = tmp_path / "orphans"
     args = [sys.executable, "-m", "scenegen.app.cli", "make-dataset", "--out", str(out), "--scenes", "50", "--views", "0",
             "--grasps", "300", "--objects", "demo:mug", "demo:box", "--num-objects", "2", "3", "--workers", "2"]
+    _kill_and_expect_no_orphans(args)
+
+
+def _kill_and_expect_no_orphans(args: list[str]) -> None:
+    """Start ``args``, wait for its 2 pool workers (a condition, not a fixed delay), SIGKILL the main process
+    (no handler, no clean-up) and expect both workers gone within 30 s."""
     proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         t0 = time.time()
         workers: list[int] = []
-        while time.time() - t0 < 120 and len(workers) < 2:  # wait for the pool's workers (not a fixed delay)
+        while time.time() - t0 < 120 and len(workers) < 2:
             workers = [c for c in _children(proc.pid) if "spawn_main" in open(f"/proc/{c}/cmdline").read().replace("\0", " ")]
             time.sleep(0.1)
-        assert len(workers) == 2, "the run never started its 2 workers"
-        proc.kill()  # SIGKILL: no handler, no clean-up in the main process
+        assert len(workers) == 2, f"{args[3]} never started its 2 workers"
+        proc.kill()
         proc.wait()
         t0 = time.time()
         while time.time() - t0 < 30 and any(_alive(w) for w in workers):
             time.sleep(0.1)
-        assert not any(_alive(w) for w in workers), "workers outlived their run"
+        assert not any(_alive(w) for w in workers), f"{args[3]}'s workers outlived their run"
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -333,24 +339,8 @@ def test_simulator_workers_end_when_label_grasps_is_killed(tmp_path):
     r = subprocess.run([sys.executable, "-m", "scenegen.app.cli", "sample-grasps", "demo:box", "--grasps", "200", "--out", str(g)],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    proc = subprocess.Popen([sys.executable, "-m", "scenegen.app.cli", "label-grasps", str(g), "--workers", "2", "--chunk", "200"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        t0 = time.time()
-        workers: list[int] = []
-        while time.time() - t0 < 120 and len(workers) < 2:  # 200 grasps x 5 runs = two batches of 512: two workers
-            workers = [c for c in _children(proc.pid) if "spawn_main" in open(f"/proc/{c}/cmdline").read().replace("\0", " ")]
-            time.sleep(0.1)
-        assert len(workers) == 2, "the labelling never started its 2 workers"
-        proc.kill()
-        proc.wait()
-        t0 = time.time()
-        while time.time() - t0 < 30 and any(_alive(w) for w in workers):
-            time.sleep(0.1)
-        assert not any(_alive(w) for w in workers), "simulator workers outlived their run"
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    # 200 grasps x 5 runs: two batches of 512, two workers
+    _kill_and_expect_no_orphans([sys.executable, "-m", "scenegen.app.cli", "label-grasps", str(g), "--workers", "2", "--chunk", "200"])
 
 
 def test_a_refused_contact_graspnet_export_leaves_nothing(reference, tmp_path):
