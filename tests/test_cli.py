@@ -428,16 +428,3 @@ def test_a_mesh_of_astronomical_size_is_one_line_without_warnings(tmp_path):
     assert str(huge) in r.stderr and "vertex coordinates reach" in r.stderr and "connected components" not in r.stderr
     assert not (tmp_path / "s.h5").exists()
 
-
-def test_view_leaves_past_a_lingering_thread_after_its_server_stops():
-    """After Ctrl-C the view command waits a bounded time for other threads, then ends anyway: a thread that
-    outlives the server (viser's event loop on a busy machine) must not keep the command alive."""
-    import time
-
-    code = ("import threading, time; from scenegen.app.cli import _leave_past_lingering_threads; "
-            "threading.Thread(target=time.sleep, args=(120,), name='slow-teardown').start(); "
-            "_leave_past_lingering_threads(0.5); print('unreachable')")
-    t0 = time.perf_counter()
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
-    assert r.returncode == 0 and "unreachable" not in r.stdout
-    assert "slow-teardown" in r.stderr and time.perf_counter() - t0 < 60

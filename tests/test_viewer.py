@@ -147,9 +147,12 @@ def test_view_command_serves_and_stops_on_ctrl_c(scene_path):
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    # faulthandler: a hang shows the child's stacks (SIGABRT below)
+    # faulthandler: a hang shows the child's stacks (SIGABRT below). SIGINT back to its default in the child, as
+    # in a terminal: a test run started in the background of a script inherits SIGINT ignored, and Python then
+    # never raises KeyboardInterrupt (the view hung so in a busy 5x run: its main thread still in its sleep loop)
     proc = subprocess.Popen([sys.executable, "-X", "faulthandler", "-m", "scenegen.app.cli", "view", str(scene_path), "--port", str(port)],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         line = ""
         t0 = time.time()

@@ -440,27 +440,7 @@ def _view(args) -> int:
 
     v = Viewer(catalog, ViewerOptions(host=args.host, port=args.port, max_grasps=args.max_grasps, labels=labels), start=start)
     v.serve_forever(on_ready=lambda: print(f"viewer of {args.path} at {v.url} (Ctrl-C stops it)", flush=True))
-    _leave_past_lingering_threads(5.0)
     return 0
-
-
-def _leave_past_lingering_threads(timeout: float) -> None:
-    """After the viewer's server has stopped: wait up to ``timeout`` s for the other non-daemon threads (viser's
-    event loop tearing down its connections), then end the process even if one lingers, so that Ctrl-C always
-    ends the command (the interpreter would otherwise wait for such a thread at exit; it did, once, on a busy
-    machine). Nothing is left to write at this point."""
-    import threading
-
-    deadline = time.monotonic() + timeout
-    others = [t for t in threading.enumerate() if t is not threading.current_thread() and not t.daemon]
-    for t in others:
-        t.join(max(0.0, deadline - time.monotonic()))
-    lingering = [t.name for t in others if t.is_alive()]
-    if lingering:
-        logging.getLogger(__name__).warning("viewer stopped; leaving without threads %s", ", ".join(lingering))
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(0)
 
 
 def _render(scene, out_dir: str, views: int, *, seed: int, rgb: bool, ply: bool = False) -> None:
