@@ -10,6 +10,7 @@ from __future__ import annotations
 import functools
 import logging
 import os
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -81,6 +82,13 @@ class ObjectOptions:
     repair: bool = False
     keep_largest: bool = False
     mesh_root: str | None = None
+
+    @classmethod
+    def given(cls, options: ObjectOptions | None = None, **fields) -> ObjectOptions:
+        """``options`` (default: the defaults) with ``fields`` replaced: what a loader taking a record and
+        keyword overrides (``load_asset(path, options, size=0.1)``) loads with."""
+        o = options or cls()
+        return dataclasses.replace(o, **fields) if fields else o
 
 
 @dataclass(eq=False)

@@ -6,7 +6,6 @@ its base on z = 0.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 
 import numpy as np
@@ -119,7 +118,7 @@ def demo_asset(
     """The demo asset ``name`` as an :class:`ObjectAsset` (source ``demo:<name>``), scaled by ``options``
     (its scale fields; ``**fields`` override them, e.g. ``demo_asset("box", size=0.1)``); ``rng`` draws a
     random size."""
-    o = dataclasses.replace(options or ObjectOptions(), **fields) if fields else options or ObjectOptions()
+    o = ObjectOptions.given(options, **fields)
     mesh = demo_mesh(name)
     factor = choose_scale(mesh, scale=o.scale, size=o.size, random_size=o.random_size, rng=rng, where=f"demo:{name}")
     mesh.apply_scale(factor)

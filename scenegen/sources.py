@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import logging
 import os
-import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -47,7 +46,7 @@ def load_asset(
     Raises:
         MeshError, labels.GraspFileError, ValueError: bad files or options, naming the file.
     """
-    o = dataclasses.replace(options or ObjectOptions(), **fields) if fields else options or ObjectOptions()
+    o = ObjectOptions.given(options, **fields)
     scale, size, random_size, repair, keep_largest = o.scale, o.size, o.random_size, o.repair, o.keep_largest
     density, friction = DEFAULT_DENSITY, DEFAULT_FRICTION
     text = str(path)
