@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import gc
 import logging
 import os
 import sys
@@ -633,5 +634,18 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
 
+def run() -> None:
+    """The console script: :func:`main`, then an exit that leaves the garbage collector's work undone.
+
+    Python's exit with trimesh, scipy and warp imported (module teardown and its cycle collections) took about
+    0.5 s on 2 cores, after every file was written and closed: ``import trimesh, warp`` alone ran 1.93 s of wall
+    time against 1.37 s with ``gc.freeze()`` before the exit, which moves every live object to the permanent
+    generation that those collections skip. atexit handlers and flushes still run. Only here, never in
+    :func:`main`, which tests and other code call in a process that goes on."""
+    code = main()
+    gc.freeze()
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()
