@@ -22,7 +22,11 @@ from labels.raycast import RayCaster
 from labels.grasps import GraspSet
 from labels.gripper import Gripper
 
-__all__ = ["GraspSamplingError", "SamplingResult", "sample_antipodal", "grasp_frames", "points_in_box"]
+__all__ = ["GraspSamplingError", "SamplingResult", "SAMPLER_VERSION", "sample_antipodal", "grasp_frames", "points_in_box"]
+
+#: The version of what :func:`sample_antipodal` returns for the same mesh, gripper, options and random stream:
+#: bump it with any change to the sampling, so that grasps cached on disk under the old one are not reused.
+SAMPLER_VERSION = 1
 
 log = logging.getLogger(__name__)
 

@@ -56,3 +56,26 @@ def test_hand_tables_and_stable_poses_are_the_same_cold_and_warm(tmp_path, monke
     T2, p2 = demo_asset("mug").stable_poses  # a new asset: from the cache
     assert np.array_equal(T1, T2) and np.array_equal(p1, p2) and abs(p1.sum() - 1) < 1e-9
     assert len(list((tmp_path / "stable_poses").iterdir())) == 1
+
+
+def test_sampled_object_grasps_are_sampled_once_and_read_back_the_same(tmp_path, monkeypatch):
+    from labels import panda
+    from scenegen import demo_asset
+    from scenegen.app import pipeline
+
+    monkeypatch.setenv("SCENEGEN_CACHE_DIR", str(tmp_path))
+    real, calls = pipeline.sample_object_grasps, []
+    monkeypatch.setattr(pipeline, "sample_object_grasps", lambda *a, **k: calls.append(k["num"]) or real(*a, **k))
+    asset, gripper = demo_asset("box"), panda()
+    seed = np.random.SeedSequence([3, 7])
+    cold = pipeline.cached_object_grasps(asset, num=60, seed=seed, gripper=gripper)
+    warm = pipeline.cached_object_grasps(demo_asset("box"), num=60, seed=np.random.SeedSequence([3, 7]), gripper=gripper)
+    direct = real(asset, num=60, rng=np.random.default_rng(np.random.SeedSequence([3, 7])), gripper=gripper)
+    assert calls == [60] and len(cold) == 60
+    assert np.array_equal(cold.transforms, warm.transforms) and np.array_equal(cold.transforms, direct.transforms)
+    # anything the grasps depend on is part of the key: the count, the seed, the hand model, the mesh
+    pipeline.cached_object_grasps(asset, num=61, seed=seed, gripper=gripper)
+    other = pipeline.cached_object_grasps(asset, num=60, seed=np.random.SeedSequence([4, 7]), gripper=gripper)
+    pipeline.cached_object_grasps(asset, num=60, seed=seed, gripper=panda("boxes"))
+    pipeline.cached_object_grasps(demo_asset("box", scale=0.5), num=60, seed=seed, gripper=gripper)
+    assert calls == [60, 61, 60, 60, 60] and not np.array_equal(other.transforms, cold.transforms)

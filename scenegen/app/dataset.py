@@ -131,7 +131,7 @@ def _object_key(source: str) -> str:
 def _object_task(job: tuple[str, dict, str]) -> dict:
     """Sample (and optionally label) one object's grasps and write them to ``DIR/objects/`` (a worker)."""
     from labels import write_grasp_file
-    from scenegen.app.pipeline import grasp_file_for, object_grasp_seed, sample_object_grasps
+    from scenegen.app.pipeline import cached_object_grasps, grasp_file_for, object_grasp_seed
 
     out, spec_json, source = job
     spec = DatasetSpec.from_json(spec_json)
@@ -139,7 +139,7 @@ def _object_task(job: tuple[str, dict, str]) -> dict:
     path = Path(out) / "objects" / f"{_object_key(source)}.h5"
     if asset.grasps is not None:  # an ACRONYM file brings its own
         return {"source": source, "file": None, "scale": asset.scale}
-    grasps = sample_object_grasps(asset, num=spec.grasps_per_object, rng=np.random.default_rng(object_grasp_seed(spec.seed, asset)), gripper=panda(spec.hand))
+    grasps = cached_object_grasps(asset, num=spec.grasps_per_object, seed=object_grasp_seed(spec.seed, asset), gripper=panda(spec.hand))
     if spec.label:
         from sim import SOURCE, shake
 

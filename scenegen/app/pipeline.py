@@ -26,6 +26,7 @@ __all__ = [
     "SceneRequest",
     "build_scene",
     "sample_object_grasps",
+    "cached_object_grasps",
     "grasp_file_for",
     "grasp_cache_key",
     "DEMO_SOURCES",
@@ -107,6 +108,39 @@ def sample_object_grasps(
         raise GraspSamplingError(f"{asset.source}: {e}") from None
     log.info("%s: %d grasps, rejection ratio %.3f", asset.name, len(result.grasps), result.rejection_ratio)
     return result.grasps
+
+
+def cached_object_grasps(asset: ObjectAsset, *, num: int, seed: np.random.SeedSequence, gripper: Gripper) -> GraspSet:
+    """:func:`sample_object_grasps` from a fresh stream of ``seed``, through the disk cache
+    (:func:`labels.diskcache.cached_arrays`): the same grasps, sampled once per machine.
+
+    The key is everything the sampled grasps depend on: the object's mesh (vertices and faces), its friction,
+    ``num``, the state ``seed`` generates, the gripper's geometry and collision model, and
+    :data:`labels.antipodal.SAMPLER_VERSION`. An object with no grasps raises
+    :class:`labels.GraspSamplingError` every time (nothing is cached); one with fewer than ``num`` warns again
+    when read back."""
+    from labels.antipodal import SAMPLER_VERSION
+    from labels.diskcache import cached_arrays
+    from labels.gripper import HAND_MODELS
+
+    mesh = asset.work_mesh
+    g = gripper
+    inputs = [
+        mesh.vertices, mesh.faces, [asset.friction, num], seed.generate_state(8),
+        g.palm_boxes, g.finger_size, g.finger_z, [g.max_aperture, g.tcp_depth, HAND_MODELS.index(g.collision)],
+        np.zeros(0) if g.palm_points is None else g.palm_points, np.zeros(0) if g.finger_points is None else g.finger_points,
+    ]
+    built = []
+
+    def build() -> dict[str, np.ndarray]:
+        built.append(True)
+        grasps = sample_object_grasps(asset, num=num, rng=np.random.default_rng(seed), gripper=g)
+        return {"transforms": grasps.transforms}
+
+    transforms = cached_arrays("object_grasps", SAMPLER_VERSION, inputs, build)["transforms"]
+    if not built and len(transforms) < num:
+        log.warning("%s: %d of %d grasps (as sampled before, read from the cache)", asset.source, len(transforms), num)
+    return GraspSet(transforms)
 
 
 def grasp_file_for(asset: ObjectAsset, grasps: GraspSet, *, mesh_file: str, gripper: Gripper | None = None) -> GraspFile:
@@ -201,9 +235,8 @@ def build_scene(
             if a.grasps is None and key(a) not in cache:
                 if progress:
                     progress(f"sampling grasps for {o.name}")
-                rng = np.random.default_rng(object_grasp_seed(grasp_seed, a))
                 try:
-                    grasps = sample_object_grasps(a, num=request.grasps_per_object, rng=rng, gripper=gripper)
+                    grasps = cached_object_grasps(a, num=request.grasps_per_object, seed=object_grasp_seed(grasp_seed, a), gripper=gripper)
                     if request.label:
                         from sim import SOURCE, shake
 
