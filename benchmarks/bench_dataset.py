@@ -1,5 +1,6 @@
 """Dataset generation: scenes per minute with 1 and 2 local workers (same scenes), and peak memory per
-worker, on the demo assets (3-6 objects, 2000 grasps per object, 2 views per scene).
+worker, on the demo assets (3-6 objects, 2000 grasps per object, 2 views per scene). Each run starts from an
+empty disk cache (``SCENEGEN_CACHE_DIR``), so both sample the objects' grasps.
 
     python benchmarks/bench_dataset.py [--scenes N]
 """
@@ -7,6 +8,7 @@ worker, on the demo assets (3-6 objects, 2000 grasps per object, 2 views per sce
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 
@@ -16,7 +18,9 @@ from scenegen.app.pipeline import DEMO_SOURCES
 
 
 def run(workers: int, scenes: int, spec: DatasetSpec) -> tuple[float, dict]:
-    with tempfile.TemporaryDirectory() as d:
+    with tempfile.TemporaryDirectory() as d, tempfile.TemporaryDirectory() as cache:
+        # an empty disk cache for each run (workers inherit it), so neither reads the grasps the other sampled
+        os.environ["SCENEGEN_CACHE_DIR"] = cache
         ex = LocalExecutor(workers)
         try:
             t0 = time.perf_counter()
