@@ -20,7 +20,7 @@ from labels.raycast import RayCaster
 __all__ = ["FEATURES_VERSION", "FEATURE_NAMES", "PAD_RAYS", "grasp_features"]
 
 #: Version of the feature definitions below; a calibration model records the version it was fitted with.
-FEATURES_VERSION = 2
+FEATURES_VERSION = 3
 
 #: Ray grid on each pad: rows along the finger (z) and columns across the pad (y).
 PAD_RAYS = (9, 5)
@@ -77,6 +77,11 @@ FEATURE_NAMES = tuple(
         "extent_mid",
         "extent_min",
         "fill",  # volume / bounding-box volume
+        # in the object's own frame (version 3): ACRONYM's FleX labels depend on where a grasp lies against
+        # the object frame's z axis, whatever the object's shape (docs/sim.md); a reference without such a
+        # dependence leaves these uninformative, and a fitted model then gives them no weight
+        "frame_z_line",  # distance of the grasp centre from the line along the object's z axis through the centre of mass (m)
+        "frame_z_closing",  # |cosine| between the closing axis and the object's z axis
     ]
 )
 
@@ -291,4 +296,7 @@ def _batch(mesh, T, gripper, mass, com, inertia, caster) -> np.ndarray:
     for k, name in enumerate(("extent_max", "extent_mid", "extent_min")):
         cols[name] = np.full(n, ext[k])
     cols["fill"] = np.full(n, abs(mesh.volume) / max(np.prod(mesh.extents), 1e-18))
+    centre = R[:, :, 2] * float(gripper.tcp_depth) + p  # grasp centre, object frame (N, 3)
+    cols["frame_z_line"] = np.hypot(centre[:, 0] - com[0], centre[:, 1] - com[1])
+    cols["frame_z_closing"] = np.abs(R[:, 2, 0])
     return np.column_stack([cols[k] for k in FEATURE_NAMES])
