@@ -82,6 +82,23 @@ class Gripper:
         for k, v in state.items():
             object.__setattr__(self, k, v)
 
+    def content(self) -> list:
+        """Every field that defines this gripper, as arrays and numbers (a ``name`` string as its bytes): the
+        inputs of a content key (:func:`labels.diskcache.cached_arrays`) for what is derived from the gripper.
+        A field added to the class is part of it."""
+        out: list = []
+        for f in dataclasses.fields(self):
+            if f.name == "_cache":
+                continue
+            v = getattr(self, f.name)
+            if v is None:
+                out.append(np.zeros(0))
+            elif isinstance(v, str):
+                out.append(np.frombuffer(v.encode(), dtype=np.uint8))
+            else:
+                out.append(v)
+        return out
+
     @property
     def hand_model(self) -> str:
         """A name for the collision geometry in use, recorded in scene files (e.g. ``panda/mesh``)."""

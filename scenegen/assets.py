@@ -10,8 +10,7 @@ from __future__ import annotations
 import functools
 import logging
 import os
-import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -88,7 +87,7 @@ class ObjectOptions:
         """``options`` (default: the defaults) with ``fields`` replaced: what a loader taking a record and
         keyword overrides (``load_asset(path, options, size=0.1)``) loads with."""
         o = options or cls()
-        return dataclasses.replace(o, **fields) if fields else o
+        return replace(o, **fields) if fields else o
 
 
 @dataclass(eq=False)

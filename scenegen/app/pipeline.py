@@ -13,8 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from labels import GraspFile, GraspSamplingError, GraspSet, Gripper, HandModel, ObjectInfo, panda, sample_antipodal
-from scenegen.assets import ObjectAsset
-from scenegen.assets import ObjectOptions
+from scenegen.assets import ObjectAsset, ObjectOptions
 from scenegen.sources import load_asset
 from scenegen.demo import DEMO_OBJECTS
 from scenegen.errors import UsageError
@@ -121,20 +120,14 @@ def cached_object_grasps(asset: ObjectAsset, *, num: int, seed: np.random.SeedSe
     when read back."""
     from labels.antipodal import SAMPLER_VERSION
     from labels.diskcache import cached_arrays
-    from labels.gripper import HAND_MODELS
 
     mesh = asset.work_mesh
-    g = gripper
-    inputs = [
-        mesh.vertices, mesh.faces, [asset.friction, num], seed.generate_state(8),
-        g.palm_boxes, g.finger_size, g.finger_z, [g.max_aperture, g.tcp_depth, HAND_MODELS.index(g.collision)],
-        np.zeros(0) if g.palm_points is None else g.palm_points, np.zeros(0) if g.finger_points is None else g.finger_points,
-    ]
+    inputs = [mesh.vertices, mesh.faces, [asset.friction, num], seed.generate_state(8), *gripper.content()]
     built = []
 
     def build() -> dict[str, np.ndarray]:
         built.append(True)
-        grasps = sample_object_grasps(asset, num=num, rng=np.random.default_rng(seed), gripper=g)
+        grasps = sample_object_grasps(asset, num=num, rng=np.random.default_rng(seed), gripper=gripper)
         return {"transforms": grasps.transforms}
 
     transforms = cached_arrays("object_grasps", SAMPLER_VERSION, inputs, build)["transforms"]
