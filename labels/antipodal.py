@@ -1,7 +1,7 @@
 """Antipodal grasp sampling (ACRONYM's rule), vectorised over batches of candidates.
 
 For each candidate: a point on the surface (area-weighted), a line inside the friction cone around the
-inward normal, the second contact where the line leaves the mesh (ray cast with open3d's Embree scene),
+inward normal, the second contact where the line leaves the mesh (ray cast with Embree, :class:`labels.raycast.RayCaster`),
 the grasp centred between the contacts at the gripper's ``tcp_depth``, with a uniform rotation about the
 line. A candidate is kept if the contacts are closer than the aperture, the open hand does not collide
 with the object (its collision model, exactly as FCL: :mod:`labels.collide`) and the closing volume between the fingers holds object
@@ -26,7 +26,7 @@ __all__ = ["GraspSamplingError", "SamplingResult", "SAMPLER_VERSION", "sample_an
 
 #: The version of what :func:`sample_antipodal` returns for the same mesh, gripper, options and random stream:
 #: bump it with any change to the sampling, so that grasps cached on disk under the old one are not reused.
-SAMPLER_VERSION = 1
+SAMPLER_VERSION = 2  # 2: rays through embreex instead of open3d (the same Embree; float32 ties may differ)
 
 log = logging.getLogger(__name__)
 

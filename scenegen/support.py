@@ -15,6 +15,7 @@ import numpy as np
 import shapely
 import trimesh
 from shapely.geometry import Polygon
+from trimesh.ray.ray_triangle import RayMeshIntersector
 
 from scenegen.errors import SupportError
 
@@ -114,7 +115,8 @@ def find_support_surfaces(
         pts = _grid_points(eroded, rays)
         origins = np.column_stack([pts, np.full(len(pts), height + 1e-4)])
         dirs = np.tile(up, (len(pts), 1))
-        locs, ray_idx, _ = mesh.ray.intersects_location(origins, dirs, multiple_hits=False)
+        # trimesh's float64 ray-triangle test, not mesh.ray (Embree's float32 when embreex is installed)
+        locs, ray_idx, _ = RayMeshIntersector(mesh).intersects_location(origins, dirs, multiple_hits=False)
         free = float(np.min(locs[:, 2] - height)) if len(locs) else np.inf
         surfaces.append(SupportSurface(eroded, height, area, free))
     surfaces.sort(key=lambda s: -s.height)
