@@ -102,6 +102,19 @@ def triangle_tree(mesh: trimesh.Trimesh, *, leaf_size: int = 8) -> tuple[np.ndar
 
 
 
+def _cached_triangle_tree(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`triangle_tree` (default leaf size), built once per machine and mesh content
+    (:func:`labels.diskcache.cached_arrays`, keyed by the vertices and faces)."""
+    from labels.diskcache import cached_arrays
+
+    def build() -> dict[str, np.ndarray]:
+        bounds, first, count, order = triangle_tree(mesh)
+        return {"bounds": bounds, "first": first, "count": count, "order": order}
+
+    t = cached_arrays("triangle_trees", 1, [mesh.vertices, mesh.faces], build)
+    return t["bounds"], t["first"], t["count"], t["order"]
+
+
 def _trees(meshes: Sequence[trimesh.Trimesh], device: str):
     """The meshes' triangle trees as one :class:`labels._hand_kernels.Trees` struct (float64, mesh frames)."""
     from labels import _hand_kernels
@@ -116,7 +129,7 @@ def _trees(meshes: Sequence[trimesh.Trimesh], device: str):
             continue
         v = np.asarray(mesh.vertices, dtype=np.float64)
         f = np.asarray(mesh.faces, dtype=np.int32)
-        bounds, fst, cnt, order = triangle_tree(mesh)
+        bounds, fst, cnt, order = _cached_triangle_tree(mesh)
         verts.append(v)
         faces.append(f[order] + n_verts)
         lo.append(bounds[:, 0])
@@ -209,12 +222,16 @@ _BODY_WIDTHS_MAX = 1024
 
 
 def _cached_body_width(mesh: trimesh.Trimesh) -> float:
-    """:func:`_body_width`, once per mesh and content (trimesh's hash changes when the data does)."""
+    """:func:`_body_width`, once per mesh and content (trimesh's hash changes when the data does) in this
+    process, and once per machine on disk (:func:`labels.diskcache.cached_arrays`)."""
     key = (id(mesh), hash(mesh))
     if key not in _BODY_WIDTHS:
         if len(_BODY_WIDTHS) >= _BODY_WIDTHS_MAX:
             _BODY_WIDTHS.clear()
-        _BODY_WIDTHS[key] = _body_width(mesh)
+        from labels.diskcache import cached_arrays
+
+        inputs = [mesh.vertices, mesh.faces]
+        _BODY_WIDTHS[key] = float(cached_arrays("body_widths", 1, inputs, lambda: {"width": np.float64(_body_width(mesh))})["width"])
     return _BODY_WIDTHS[key]
 
 

@@ -79,3 +79,23 @@ def test_sampled_object_grasps_are_sampled_once_and_read_back_the_same(tmp_path,
     pipeline.cached_object_grasps(asset, num=60, seed=seed, gripper=panda("boxes"))
     pipeline.cached_object_grasps(demo_asset("box", scale=0.5), num=60, seed=seed, gripper=gripper)
     assert calls == [60, 61, 60, 60, 60] and not np.array_equal(other.transforms, cold.transforms)
+
+
+def test_triangle_trees_and_body_widths_come_back_from_the_cache_unchanged(tmp_path, monkeypatch):
+    from labels import collide
+    from scenegen import demo_asset
+
+    monkeypatch.setenv("SCENEGEN_CACHE_DIR", str(tmp_path))
+    mesh = demo_asset("mug").mesh
+    direct = collide.triangle_tree(mesh)
+    cold, warm = collide._cached_triangle_tree(mesh), collide._cached_triangle_tree(mesh.copy())
+    for a, b, c in zip(direct, cold, warm):
+        assert a.dtype == c.dtype and np.array_equal(a, b) and np.array_equal(a, c)
+    moved = mesh.copy().apply_translation([0.01, 0, 0])
+    collide._cached_triangle_tree(moved)
+    assert len(list((tmp_path / "triangle_trees").iterdir())) == 2  # new content, new entry
+    collide._BODY_WIDTHS.clear()
+    width = collide._cached_body_width(mesh)
+    collide._BODY_WIDTHS.clear()  # the next one comes from the disk
+    assert collide._cached_body_width(mesh.copy()) == width == collide._body_width(mesh) > 0
+    assert len(list((tmp_path / "body_widths").iterdir())) == 1
