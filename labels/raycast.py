@@ -2,8 +2,9 @@
 
 The one ray-query wrapper of the project. Rays go to Embree through ``embreex`` (the bindings trimesh itself
 uses), which loads in milliseconds; open3d's Embree scene, used before, cost 0.6-0.9 s of import in every
-command that sampled grasps, computed features or placed cameras. Distances to the surface come from trimesh's
-exact mesh-to-point distance (python-fcl, on the BVHs that :mod:`labels.collide` shares).
+command that sampled grasps, computed features or placed cameras. Inside tests are trimesh's parity test over the
+same Embree rays; distances to the surface are FCL's exact point-to-triangle distances (on the BVHs that
+:mod:`labels.collide` shares).
 
 Embree works in float32: hit distances are exact to float32 rounding (about 1e-7 relative).
 """
@@ -17,12 +18,6 @@ import trimesh
 
 __all__ = ["RayCaster"]
 
-#: A fixed direction for the inside test's parity count, away from the axes and their diagonals so that rays
-#: from grid-aligned points rarely graze an edge of an axis-aligned mesh.
-_PARITY_DIRECTION = np.array([0.5773502691896258, 0.5773502691896258, 0.5773502691896258]) + np.array([0.0131, -0.0217, 0.0071])
-_PARITY_DIRECTION /= np.linalg.norm(_PARITY_DIRECTION)
-#: Most surface crossings counted along one inside-test ray.
-_MAX_CROSSINGS = 64
 #: The radius (m) of the sphere that stands for a point in FCL's distance query (added back).
 _POINT_RADIUS = 1e-9
 
@@ -49,6 +44,7 @@ class RayCaster:
             TriangleMesh(self.scene, v, f)
             self._normals.append(np.asarray(m.face_normals, dtype=np.float64).reshape(-1, 3))
         self._fcl: list | None = None
+        self._contains = None
 
     def _run(self, origins: np.ndarray, directions: np.ndarray) -> dict:
         o = np.ascontiguousarray(np.asarray(origins).reshape(-1, 3), dtype=np.float32)
@@ -77,24 +73,15 @@ class RayCaster:
         return t, normals
 
     def inside(self, points: np.ndarray) -> np.ndarray:
-        """``(N,)`` bool: the points lie inside the (watertight) meshes: an odd number of surface crossings
-        along a fixed ray from each."""
+        """``(N,)`` bool: the points lie inside the (watertight, disjoint) meshes: trimesh's parity test over
+        Embree rays (``contains_points``, which casts again the other way where a ray grazes an edge)."""
+        from trimesh.ray.ray_pyembree import RayMeshIntersector
+
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        crossings = np.zeros(len(pts), dtype=np.int64)
-        origin = pts.copy()
-        live = np.arange(len(pts))
-        d = np.broadcast_to(_PARITY_DIRECTION, (len(pts), 3))
-        for _ in range(_MAX_CROSSINGS):
-            if len(live) == 0:
-                break
-            t, _ = self.cast(origin[live], d[live])
-            hit = np.isfinite(t)
-            live, t = live[hit], t[hit]
-            crossings[live] += 1
-            # step past the surface: a relative step above float32 rounding of the hit point
-            step = t + 1e-6 + 1e-6 * np.abs(origin[live]).max(axis=1)
-            origin[live] += step[:, None] * _PARITY_DIRECTION
-        return crossings % 2 == 1
+        if self._contains is None:
+            union = self.meshes[0] if len(self.meshes) == 1 else trimesh.util.concatenate(self.meshes)
+            self._contains = RayMeshIntersector(union)
+        return np.asarray(self._contains.contains_points(pts), dtype=bool).reshape(len(pts))
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """``(N,)`` unsigned distance (m) from each point to the nearest surface (FCL's exact distance from a
