@@ -95,6 +95,8 @@ def find_support_surfaces(
     normals = mesh.face_normals
     areas = mesh.area_faces
     cos_tol = np.cos(normal_tolerance)
+    # trimesh's float64 ray-triangle test, not mesh.ray (Embree's float32 when embreex is installed)
+    rays_up = RayMeshIntersector(mesh)
     surfaces = []
     for faces in groups:
         n = normals[faces].mean(axis=0)
@@ -115,8 +117,7 @@ def find_support_surfaces(
         pts = _grid_points(eroded, rays)
         origins = np.column_stack([pts, np.full(len(pts), height + 1e-4)])
         dirs = np.tile(up, (len(pts), 1))
-        # trimesh's float64 ray-triangle test, not mesh.ray (Embree's float32 when embreex is installed)
-        locs, ray_idx, _ = RayMeshIntersector(mesh).intersects_location(origins, dirs, multiple_hits=False)
+        locs, ray_idx, _ = rays_up.intersects_location(origins, dirs, multiple_hits=False)
         free = float(np.min(locs[:, 2] - height)) if len(locs) else np.inf
         surfaces.append(SupportSurface(eroded, height, area, free))
     surfaces.sort(key=lambda s: -s.height)
