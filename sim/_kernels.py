@@ -70,8 +70,9 @@ def envelope(s: float, duration: float):
 
 
 @wp.func
-def hand_pose(t: float, t_shake: float, t_rot: float, t_end: float, amp: float, freq: float, rot_amp: float, pivot: wp.vec3):
-    """Hand rotation, translation, linear velocity (at the origin) and angular velocity at time t."""
+def hand_pose(t: float, t_shake: float, t_rot: float, t_end: float, amp: float, freq: float, rot_amp: float, pivot: wp.vec3, axis: wp.vec3):
+    """Hand rotation, translation, linear velocity (at the origin) and angular velocity at time t; the
+    translation phase runs along the unit vector ``axis`` (gripper frame)."""
     q = wp.quat_identity()
     x = wp.vec3(0.0, 0.0, 0.0)
     v = wp.vec3(0.0, 0.0, 0.0)
@@ -80,8 +81,8 @@ def hand_pose(t: float, t_shake: float, t_rot: float, t_end: float, amp: float, 
     if t >= t_shake and t < t_rot:
         s = t - t_shake
         e, de = envelope(s, t_rot - t_shake)
-        x = wp.vec3(0.0, 0.0, amp * wp.sin(om * s) * e)
-        v = wp.vec3(0.0, 0.0, amp * (om * wp.cos(om * s) * e + wp.sin(om * s) * de))
+        x = axis * (amp * wp.sin(om * s) * e)
+        v = axis * (amp * (om * wp.cos(om * s) * e + wp.sin(om * s) * de))
     if t >= t_rot:
         s = wp.min(t, t_end) - t_rot
         e, de = envelope(s, t_end - t_rot)
@@ -134,7 +135,8 @@ class Body:
 class Contact:
     """Contact model: normal stiffness (N/m) and damping (N s/m) of one point's patch, the friction
     spring's, the touch distance (m), the finger margin (m) and edge radius (m), the distance beyond which
-    a point is skipped (m)."""
+    a point is skipped (m), and the torsion length (m; < 0: off): a finger's friction torque about its pad's
+    normal is capped at ``mu * normal force * torsion``."""
 
     k_point: float
     c_point: float
@@ -144,6 +146,7 @@ class Contact:
     margin: float
     edge_radius: float
     skip: float
+    torsion: float
 
 
 @wp.struct
@@ -151,7 +154,8 @@ class Schedule:
     """Closing and shaking: the grip force threshold (N) and closing speed (m/s), the step (s), the step
     index until which the finger drives push (the end of closing, or of the run for motors that keep
     squeezing), the step indices where closing, settling, the linear shake and the rotation end, and the shake's amplitude (m),
-    frequency (Hz) and rotation amplitude (rad)."""
+    frequency (Hz) and rotation amplitude (rad); per environment (E,), the translation's direction (a unit vector,
+    gripper frame), and the acceleration of gravity from the end of closing (m/s^2, gripper frame)."""
 
     force_threshold: float
     close_speed: float
@@ -164,6 +168,8 @@ class Schedule:
     amp: float
     freq: float
     rot_amp: float
+    shake_axis: wp.array(dtype=wp.vec3)
+    gravity: wp.array(dtype=wp.vec3)
 
 
 @wp.struct
@@ -261,6 +267,20 @@ def spring_coulomb(u: wp.vec3, n: wp.vec3, vt: wp.vec3, fn: float, kf: float, cf
 
 
 @wp.func
+def torsion_excess(fn: float, fn_moment: wp.vec3, ft: wp.vec3, ft_moment: wp.vec3, axis: wp.vec3, length: float):
+    """The part of one finger's friction torque about its pad normal ``axis`` (through the patch's centre of
+    pressure) beyond ``length * fn``, as a torque vector (N m): what a contact with torsional friction of that
+    length cannot carry. ``fn_moment`` is the sum of each point's normal force times its offset from the centre
+    of mass, ``ft`` and ``ft_moment`` the friction force and its moment about the centre of mass."""
+    if fn <= 0.0:
+        return wp.vec3(0.0, 0.0, 0.0)
+    centre = fn_moment / fn
+    tau = wp.dot(ft_moment - wp.cross(centre, ft), axis)
+    cap = length * fn
+    return (tau - wp.clamp(tau, -cap, cap)) * axis
+
+
+@wp.func
 def contact_forces(
     hand: Hand, body: Body, contact: Contact, cloud: Cloud, state: State, e: int,
     hq: wp.quat, hx: wp.vec3, hv: wp.vec3, hw: wp.vec3, s: wp.vec2, ds: wp.vec2,
@@ -302,6 +322,16 @@ def contact_forces(
         count = state.near_count[e]
     grow = touch + contact.skip
     listed = int(0)
+    # per finger (right, left): normal force (N), its moment about the centre of mass (N m), friction force (N)
+    # and friction moment (N m), for the torsion cap
+    fn_r = float(0.0)
+    fn_l = float(0.0)
+    c_r = wp.vec3(0.0, 0.0, 0.0)
+    c_l = wp.vec3(0.0, 0.0, 0.0)
+    ft_r = wp.vec3(0.0, 0.0, 0.0)
+    ft_l = wp.vec3(0.0, 0.0, 0.0)
+    mt_r = wp.vec3(0.0, 0.0, 0.0)
+    mt_l = wp.vec3(0.0, 0.0, 0.0)
     for i in range(count):
         j = i
         if full == 0:
@@ -358,16 +388,30 @@ def contact_forces(
                 in_contact = 1
                 ft, u = spring_coulomb(u, n, vt, fn, kf, cf, body.mu, dt)
                 f = f + ft
+                if b == 1:
+                    ft_r = ft_r + ft
+                    mt_r = mt_r + wp.cross(r, ft)
+                if b == 2:
+                    ft_l = ft_l + ft
+                    mt_l = mt_l + wp.cross(r, ft)
             force = force + f
             torque = torque + wp.cross(r, f)
             if b == 1:
                 fr = fr + fn * wp.abs(nh[0])
+                fn_r = fn_r + fn
+                c_r = c_r + fn * r
             if b == 2:
                 fl = fl + fn * wp.abs(nh[0])
+                fn_l = fn_l + fn
+                c_l = c_l + fn * r
         if in_contact != 0:
             state.anchors[e, j] = u
         elif u[0] != 0.0 or u[1] != 0.0 or u[2] != 0.0:
             state.anchors[e, j] = wp.vec3(0.0, 0.0, 0.0)  # contact lost: the spring relaxes
+    if contact.torsion >= 0.0:
+        axis = wp.quat_rotate(hq, wp.vec3(1.0, 0.0, 0.0))
+        torque = torque - torsion_excess(fn_r, c_r, ft_r, mt_r, axis, body.mu * contact.torsion)
+        torque = torque - torsion_excess(fn_l, c_l, ft_l, mt_l, axis, body.mu * contact.torsion)
     if full != 0:
         state.near_count[e] = listed
         state.scan_x[e] = to_hand_origin
@@ -402,7 +446,7 @@ def step(hand: Hand, body: Body, contact: Contact, schedule: Schedule, cloud: Cl
     t = float(k) * dt
     hq, hx, hv, hw = hand_pose(
         t, float(schedule.n_shake) * dt, float(schedule.n_rot) * dt, float(schedule.n_end) * dt,
-        schedule.amp, schedule.freq, schedule.rot_amp, hand.pivot,
+        schedule.amp, schedule.freq, schedule.rot_amp, hand.pivot, schedule.shake_axis[e],
     )
     s = state.fingers[e]
     ds = finger_drive(schedule, k, s, state.finger_force[e])
@@ -411,6 +455,8 @@ def step(hand: Hand, body: Body, contact: Contact, schedule: Schedule, cloud: Cl
     ve = state.v[e]
     we = state.w[e]
     force, torque, fr, fl, tr, tl, collided = contact_forces(hand, body, contact, cloud, state, e, hq, hx, hv, hw, s, ds, xe, qe, ve, we, dt)
+    if k >= schedule.n_close:
+        force = force + schedule.gravity[e] * body.mass
     if k == 0 and collided != 0:
         records.started_in_collision[e] = 1
     xe, qe, ve, we = integrate(body, xe, qe, ve, we, force, torque, dt)

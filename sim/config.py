@@ -99,6 +99,15 @@ class ShakeConfig:
             as a distance from the hand frame's origin along it (m); None (default): the grasp centre
             (``Gripper.tcp_depth``). FleX's Grasping scene rotates the hand's base joint about its own
             origin (0), so the object swings on an arc about an axis behind the palm.
+        shake_axis: the translation phase's direction: ``"approach"`` (default, ACRONYM's paper: along the
+            gripper's approach axis) or ``"object_z"``: along the object frame's z axis, world vertical where
+            the object stands in the world's frame (FleX's Grasping scene shakes along world vertical).
+        gravity: acceleration of gravity from the end of closing on (m/s^2, along the object frame's -z at the
+            start); 0 (default): none, as ACRONYM's paper says.
+        torsion_length: if set, each finger's friction torque about its pad's normal (through the patch's
+            centre of pressure) is capped at ``mu * normal force * torsion_length`` (m), as a solver with
+            point contacts and a torsional friction coefficient carries it; None (default): the patch's points
+            carry it, each with its own Coulomb friction.
     """
 
     dt: float = 1e-3
@@ -135,19 +144,28 @@ class ShakeConfig:
     success_min_opening: float = 0.001
     contact_friction: float | None = None
     rotation_pivot: float | None = None
+    shake_axis: Literal["approach", "object_z"] = "approach"
+    gravity: float = 0.0
+    torsion_length: float | None = None
 
     def __post_init__(self) -> None:
         if self.squeeze not in ("until_grip", "motor"):
             raise ValueError(f"ShakeConfig.squeeze must be 'until_grip' or 'motor', got {self.squeeze!r}")
+        if self.shake_axis not in ("approach", "object_z"):
+            raise ValueError(f"ShakeConfig.shake_axis must be 'approach' or 'object_z', got {self.shake_axis!r}")
         if self.success_test not in ("touch", "opening"):
             raise ValueError(f"ShakeConfig.success_test must be 'touch' or 'opening', got {self.success_test!r}")
         for k, v in asdict(self).items():
-            if k in ("seed", "finger_tip_inset", "finger_margin", "finger_edge_radius", "squeeze", "success_test", "rotation_pivot") or (
-                k in ("grip_force", "contact_friction") and v is None
+            if k in ("seed", "finger_tip_inset", "finger_margin", "finger_edge_radius", "squeeze", "success_test", "rotation_pivot", "shake_axis", "gravity", "torsion_length") or (
+                k in ("grip_force", "contact_friction", "torsion_length") and v is None
             ):
                 continue
             if not (v > 0):
                 raise ValueError(f"ShakeConfig.{k} must be > 0, got {v}")
+        if not (np.isfinite(self.gravity) and self.gravity >= 0):
+            raise ValueError(f"ShakeConfig.gravity must be >= 0 (m/s^2), got {self.gravity}")
+        if self.torsion_length is not None and not (np.isfinite(self.torsion_length) and self.torsion_length >= 0):
+            raise ValueError(f"ShakeConfig.torsion_length must be None or >= 0 (m), got {self.torsion_length}")
         if not self.success_threshold <= 1:
             raise ValueError(f"ShakeConfig.success_threshold must be in (0, 1], got {self.success_threshold}")
         if int(self.trials) != self.trials:

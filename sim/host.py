@@ -195,6 +195,7 @@ def _hand_body_contact(obj: _Object, config: ShakeConfig, gripper: Gripper, k_po
     contact.friction_c = float(c_point * config.friction_stiffness_ratio)
     contact.touch, contact.margin = float(config.touch_distance), float(config.finger_margin)
     contact.edge_radius, contact.skip = float(config.finger_edge_radius), float(config.skip_distance)
+    contact.torsion = -1.0 if config.torsion_length is None else float(config.torsion_length)
     return hand, body, contact
 
 
@@ -230,6 +231,12 @@ def _build(obj: _Object, T_object_gripper: np.ndarray, config: ShakeConfig, grip
     st = {k: wp.array(a, dtype=d) if isinstance(a, np.ndarray) else wp.zeros(a, dtype=d) for k, (a, d) in initial.items()}
     grip, k_point, c_point, dt = config.contact(obj.mass)
     schedule = _schedule(config, gripper, grip, dt)
+    # the translation's direction per environment, gripper frame: the approach axis, or the object frame's z
+    # axis at the start (where the object frame is the world's, as in ACRONYM's FleX runs: world vertical)
+    axis = np.tile(np.float32([0, 0, 1]), (n, 1)) if config.shake_axis == "approach" else T_g_o[:, :3, 2].astype(np.float32)
+    schedule.shake_axis = wp.array(axis, dtype=wp.vec3)
+    # gravity along the object frame's -z at the start (world down where the object stands in the world's frame)
+    schedule.gravity = wp.array((-config.gravity * T_g_o[:, :3, 2]).astype(np.float32), dtype=wp.vec3)
     hand, body, contact = _hand_body_contact(obj, config, gripper, k_point, c_point)
     # k_point, c_point: stiffness and damping of a point that stands for the whole reference patch; each
     # environment scales them by the patch fraction its points stand for

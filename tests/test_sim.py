@@ -85,6 +85,43 @@ def test_grip_in_newtons_loads_heavy_objects_more():
     assert slips["object_in_gripper"].tolist() == [0] and slips["object_motion_during_shaking_linear"][0] > 0.01
 
 
+def test_shake_axis_object_z_shakes_along_the_object_frame():
+    """``shake_axis="object_z"`` translates the hand along the object frame's z axis (world vertical where the
+    object stands in the world's frame) instead of the approach axis. For a top-down grasp the two are the
+    same line, so the outcome matches; for a grasp closing along the object's z, a hard shake (20 cm at 3 Hz)
+    along the approach slides the cube along the pads and it stays held, while the same shake along the
+    object's z runs across the pads and knocks it out."""
+    top = _grasp(0.01)[None]
+    a = shake(Body(CUBE), top, config=CFG)
+    b = shake(Body(CUBE), top, config=dataclasses.replace(CFG, shake_axis="object_z"))
+    assert a["object_in_gripper"].tolist() == b["object_in_gripper"].tolist() == [1]
+    assert b["object_motion_during_shaking_linear"][0] == pytest.approx(a["object_motion_during_shaking_linear"][0], abs=1e-3)
+    side = np.eye(4)
+    side[:3, :3] = [[0, 0, -1], [0, 1, 0], [1, 0, 0]]  # closing axis = object z, approach = object -x
+    side[:3, 3] = [0.01 + panda().tcp_depth, 0, 0]
+    hard = dataclasses.replace(CFG, shake_amplitude=0.2)
+    along = shake(Body(CUBE), side[None], config=hard)
+    across = shake(Body(CUBE), side[None], config=dataclasses.replace(hard, shake_axis="object_z"))
+    assert along["object_in_gripper"].tolist() == [1] and along["object_motion_during_shaking_linear"][0] < 0.03
+    assert across["object_in_gripper"].tolist() == [0] and across["object_motion_during_shaking_linear"][0] > 0.1
+
+
+def test_gravity_turns_a_bar_held_off_centre_only_without_torsional_friction():
+    """A 20 cm bar held 6 cm from its centre, with gravity along the object's -z and no shake: the fingers'
+    patches carry the torque (it barely turns), unless ``torsion_length=0`` leaves each finger no friction
+    torque about its pad's normal; then it swings about the closing axis. Without gravity nothing turns it."""
+    bar = trimesh.creation.box(extents=[0.04, 0.2, 0.04])
+    T = _grasp(0.01)
+    T[1, 3] = 0.06
+    still = dataclasses.replace(CFG, shake_amplitude=1e-9, rotation_amplitude=1e-9, shake_time=0.06)
+    turned = {}
+    for name, kw in (("patch", dict(gravity=9.81)), ("free", dict(gravity=9.81, torsion_length=0.0)), ("weightless", dict(torsion_length=0.0))):
+        out = shake(Body(bar), T[None], config=dataclasses.replace(still, **kw))
+        assert out["object_in_gripper"].tolist() == [1] and out["non_finite"].sum() == 0
+        turned[name] = out["object_motion_during_shaking_angular"][0]
+    assert turned["free"] > 0.6 and turned["patch"] < 0.3 and turned["weightless"] < 0.3
+
+
 def test_contact_constants_follow_the_grip():
     """Stiffness sinks a patch of contact_area by contact_depth under the grip; with a grip in newtons, light
     objects are squeezed at most mass * max_grip_acceleration and integrated with shorter steps, never
@@ -237,6 +274,9 @@ def test_bad_device_is_a_clear_error():
     ({"success_threshold": 1.5}, r"success_threshold must be in \(0, 1\]"),
     ({"trials": 2.5}, "trials must be a whole number"),
     ({"trials": 0}, "trials must be > 0"),
+    ({"shake_axis": "world_y"}, "shake_axis must be 'approach' or 'object_z'"),
+    ({"gravity": -9.81}, "gravity must be >= 0"),
+    ({"torsion_length": -0.001}, "torsion_length must be None or >= 0"),
 ])
 def test_config_rejects_bad_trial_settings(bad, message):
     with pytest.raises(ValueError, match=message):
