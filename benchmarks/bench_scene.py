@@ -72,7 +72,7 @@ def synth_scene(table, mug, n: int, seed: int) -> tuple[float, list[float]]:
     return dt, [float(s.get_bounds(query=f"{p}/.*")[0][2]) for p in placed]
 
 
-def compare_scene_synthesizer(table, mug, n: int = 10, seeds: int = 3) -> None:
+def compare_scene_synthesizer(table, mug, n: int = 10, seeds: int = 5) -> None:
     try:
         import scene_synthesizer  # noqa: F401
     except ImportError:

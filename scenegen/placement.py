@@ -3,7 +3,8 @@
 A candidate pose: a surface chosen by area, a position from a 2D Gaussian around the polygon's centroid
 (or uniform in the polygon), an orientation from the asset's stable poses (by probability) or upright, a
 random yaw, and a small lift. It is kept only if the projected centre of mass lies in the support polygon
-and the object collides with nothing already placed (python-fcl, each asset's BVH built once).
+and the object collides with nothing already placed (python-fcl, each asset's BVH built once; a candidate
+that surely overlaps a placed object is told by ``scenegen.interior`` first, with the same answer).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import shapely
 from labels import shared_bvh
 from scenegen.assets import ObjectAsset
 from scenegen.errors import UsageError
+from scenegen.interior import OverlapProbe, interior_cells, surface_probes
 from scenegen.support import SupportSurface
 
 __all__ = ["PlacementOptions", "PlacementFailure", "Placer", "yaw_matrix"]
@@ -154,6 +156,10 @@ class _Body:
     poses: np.ndarray | None
     pose_cdf: np.ndarray | None
     exact_mesh: bool
+    cells: object  # scenegen.interior.InteriorCells of the BVH's mesh, or None
+    probes: np.ndarray | None  # (P, 3) points on the BVH's mesh, or None
+    volume: float  # of the BVH's mesh (m^3)
+    z_min: dict = field(default_factory=dict)  # pose index (-1: upright) -> lowest hull z after it (m)
 
 
 class Placer:
@@ -179,10 +185,11 @@ class Placer:
         self.options = options
         areas = np.array([s.area for s in surfaces])
         self._surface_cdf = _cdf(areas / areas.sum())
-        self._bounds = [s.polygon.bounds for s in surfaces]
+        self._bounds = [(np.asarray(s.polygon.bounds[:2], dtype=np.float64), np.asarray(s.polygon.bounds[2:], dtype=np.float64)) for s in surfaces]
         self._bodies: dict[int, _Body] = {}
         self.manager = fcl.DynamicAABBTreeCollisionManager()
         self._objects: list[fcl.CollisionObject] = []
+        self._probe = OverlapProbe()
         self._support = fcl.CollisionObject(shared_bvh(support.work_mesh), _fcl_transform(T_world_support))
         self._above = _parts_above(support, T_world_support, tuple(s.height for s in surfaces), options.lift)
 
@@ -199,11 +206,16 @@ class Placer:
                 poses=poses,
                 pose_cdf=None if probs is None else _cdf(np.asarray(probs, dtype=np.float64)),
                 exact_mesh=asset.work_mesh is asset.mesh,
+                cells=interior_cells(asset.work_mesh),
+                probes=surface_probes(asset.work_mesh),
+                volume=float(abs(asset.work_mesh.volume)),
             )
         return body
 
     def _add(self, asset: ObjectAsset, T: np.ndarray) -> None:
-        obj = fcl.CollisionObject(self._body(asset).bvh, _fcl_transform(T))
+        body = self._body(asset)
+        self._probe.add(body.cells, T, body.volume)
+        obj = fcl.CollisionObject(body.bvh, _fcl_transform(T))
         self._objects.append(obj)
         self.manager.registerObject(obj)
         self.manager.update()
@@ -217,17 +229,24 @@ class Placer:
                 with the same result as the whole support; None checks the whole support.
         """
         body = self._body(asset)
-        obj = fcl.CollisionObject(body.bvh, _fcl_transform(T))
+        obj = None
         # the part test holds when hull_vertices bound the BVH's mesh from below and the object is lifted
         if surface is not None and body.exact_mesh and self.options.lift > 0:
             part = self._above[surface]
-            support_hit = part is not None and _collide(part, obj)
         else:
-            support_hit = _collide(self._support, obj)
-        if support_hit:
-            return True
+            part = self._support
+        if part is not None:
+            obj = fcl.CollisionObject(body.bvh, _fcl_transform(T))
+            if _collide(part, obj):
+                return True
         if not self._objects:
             return False
+        # most candidates overlap a placed object: the cells inside the placed solids say so for most of them
+        # at a fraction of FCL's cost, and only when FCL would (scenegen.interior)
+        if self._probe.surely_overlaps(body.probes, T, body.volume):
+            return True
+        if obj is None:
+            obj = fcl.CollisionObject(body.bvh, _fcl_transform(T))
         data = fcl.CollisionData()
         self.manager.collide(obj, data, fcl.defaultCollisionCallback)
         return bool(data.result.is_collision)
@@ -235,9 +254,9 @@ class Placer:
     def _position(self, k: int, rng: np.random.Generator) -> np.ndarray:
         poly = self.surfaces[k].polygon
         if self.options.placement == "uniform":
-            x0, y0, x1, y1 = self._bounds[k]
+            lo, hi = self._bounds[k]
             for _ in range(100):
-                p = rng.uniform([x0, y0], [x1, y1])
+                p = rng.uniform(lo, hi)
                 if shapely.contains_xy(poly, p[0], p[1]):
                     return p
             return p
@@ -251,14 +270,20 @@ class Placer:
         surface = self.surfaces[k]
         body = self._body(asset)
         if self.options.orientation == "stable":
-            R = body.poses[_draw(body.pose_cdf, rng)].copy()
+            i = _draw(body.pose_cdf, rng)
+            R = body.poses[i].copy()
             R[:3, 3] = 0.0
         else:
+            i = -1
             R = np.eye(4)
         T = yaw_matrix(rng.uniform(0.0, 2.0 * np.pi)) @ R
         xy = self._position(k, rng)
         com = T[:3, :3] @ body.com
-        z_min = float((body.hull_vertices @ T[:3, :3].T)[:, 2].min())
+        # a yaw leaves heights alone (the rotated z row is the pose's own, bit for bit), so the lowest point
+        # depends on the pose only: computed once per pose, by the same product
+        z_min = body.z_min.get(i)
+        if z_min is None:
+            z_min = body.z_min[i] = float((body.hull_vertices @ T[:3, :3].T)[:, 2].min())
         T[:3, 3] = [xy[0] - com[0], xy[1] - com[1], surface.height + self.options.lift - z_min]
         return T, k
 

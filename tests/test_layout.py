@@ -23,7 +23,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("labels", "render", "sim", "scenegen", "viewer")
 LOWER = {"scenegen", "scenegen.errors", "scenegen.assets", "scenegen.demo", "scenegen.sources", "scenegen.support",
-         "scenegen.placement", "scenegen.scene", "scenegen.scene_io", "scenegen.view_files", "scenegen.dataset_files"}
+         "scenegen.placement", "scenegen.interior", "scenegen.scene", "scenegen.scene_io", "scenegen.view_files",
+         "scenegen.dataset_files"}
 APP_MODULES = ("pipeline", "calibrate", "labelling", "seeds", "dataset", "views", "cgn", "stats", "executors", "cli")
 UPPER = {"scenegen.app"} | {f"scenegen.app.{m}" for m in APP_MODULES}
 #: the old paths, each a module that only forwards to its new home
