@@ -73,8 +73,8 @@ class ShakeConfig:
             motion in the gripper frame; ``success_fraction`` is the fraction held (about 1 grasp in 9 on
             the ACRONYM Mug flips its label under a 10 micrometre shift, so one run is a noisy label).
         success_threshold: ``object_in_gripper`` is 1 when at least this fraction of the runs held the object
-            (and the grasp as given stayed finite): with the defaults, 4 of 5. With ``trials = 1`` it is the
-            single run's outcome.
+            (and the grasp as given stayed finite): with the defaults, 2 of 3 (against FleX the same agreement
+            as 4 of 5 at 1.5 times the speed, ``docs/sim.md``). With ``trials = 1`` it is the single run's outcome.
         trial_position_sigma: standard deviation of the perturbation's translation per axis (m).
         trial_rotation_sigma: standard deviation of the perturbation's rotation vector per axis (rad).
         cloud_points: surface points sampled on the object (area-weighted).
@@ -131,8 +131,8 @@ class ShakeConfig:
     finger_edge_radius: float = 0.002
     touch_distance: float = 0.001
     skip_distance: float = 0.005
-    trials: int = 5
-    success_threshold: float = 0.8
+    trials: int = 3
+    success_threshold: float = 0.66
     trial_position_sigma: float = 0.001
     trial_rotation_sigma: float = 0.01
     cloud_points: int = 20000

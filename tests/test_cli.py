@@ -153,10 +153,10 @@ def test_label_grasps_reports_agreement_with_flex(tmp_path, mug_h5):
     # real labels, not a constant: both classes, and most of FleX's successes found
     assert 0 < q["warp"]["object_in_gripper"].sum() < 20 and a.recall >= 0.6 and a.accuracy >= 0.6
     assert f"against 'flex' (success = positive) on {a.summary()}" in r.stdout
-    # by default each grasp runs 5 times; the stored label is the vote (held in at least 4 of 5)
+    # by default each grasp runs 3 times; the stored label is the vote (held in at least 2 of 3)
     w = q["warp"]
-    assert "over 5 runs" in r.stdout
-    np.testing.assert_array_equal(w["object_in_gripper"], np.round(w["success_fraction"] * 5) >= 4)
+    assert "over 3 runs" in r.stdout
+    np.testing.assert_array_equal(w["object_in_gripper"], np.round(w["success_fraction"] * 3) >= 2)
 
 
 def test_label_grasps_keeps_third_party_datasets_and_takes_a_folder(tmp_path, mug_h5):

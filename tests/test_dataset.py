@@ -339,7 +339,7 @@ def test_simulator_workers_end_when_label_grasps_is_killed(tmp_path):
     r = subprocess.run([sys.executable, "-m", "scenegen.app.cli", "sample-grasps", "demo:box", "--grasps", "200", "--out", str(g)],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    # 200 grasps x 5 runs: two batches of 512, two workers
+    # 200 grasps x 3 runs = 600: two batches of 512, two workers
     _kill_and_expect_no_orphans([sys.executable, "-m", "scenegen.app.cli", "label-grasps", str(g), "--workers", "2", "--chunk", "200"])
 
 

@@ -205,8 +205,10 @@ def test_trials_give_a_success_fraction_independent_of_batching(mug_asset):
     runs_held = np.round(three["success_fraction"] * 3).astype(int)
     assert set(runs_held) <= {0, 1, 2, 3}
     assert 0 < three["success_fraction"].mean() < 1
-    # the label is the vote: 0.8 of 3 runs needs all 3; a threshold of 1/3 needs any one
-    np.testing.assert_array_equal(three["object_in_gripper"], runs_held == 3)
+    # the label is the vote: the default 0.66 of 3 runs needs 2; a threshold of 1 needs all 3, of 1/3 any one
+    np.testing.assert_array_equal(three["object_in_gripper"], runs_held >= 2)
+    every = shake(mug_asset, T, config=dataclasses.replace(cfg, success_threshold=1.0))
+    np.testing.assert_array_equal(every["object_in_gripper"], runs_held == 3)
     any_one = shake(mug_asset, T, config=dataclasses.replace(cfg, success_threshold=1 / 3))
     np.testing.assert_array_equal(any_one["object_in_gripper"], runs_held >= 1)
     assert (runs_held == 3).sum() < (runs_held >= 1).sum()  # the subset is not trivial: some grasps differ
