@@ -9,10 +9,12 @@ same:
   bounding box (grown by a hair) meets it and it lies in a region enclosed by the surface. Such a cell holds
   no surface point, so the whole cell lies strictly inside the solid.
 - :func:`surface_probes`: a fixed set of points on a one-body mesh's surface.
-- :class:`OverlapProbe`: the placed objects' grids; ``surely_overlaps(probes, T)`` is True when a probe of
-  the candidate lies in a marked cell of a placed object and another probe lies outside that object's grid.
-  The candidate's surface is one connected piece with a point strictly inside the placed solid and a point
-  outside it, so it crosses that solid's surface: the two meshes' triangles meet, which is what FCL reports.
+- :class:`OverlapProbe`: the placed objects' grids; ``surely_overlaps(probes, T, volume)`` is True when a
+  probe of the candidate lies in a marked cell of a placed object, and either the candidate's solid is at least
+  as large or another of its probes lies outside that object's grid. The candidate's surface is one connected
+  piece with a point strictly inside the placed solid; it either crosses that solid's surface (the two meshes'
+  triangles meet, which is what FCL reports) or lies wholly inside it, which a solid at least as large cannot
+  and a probe outside rules out.
 """
 
 from __future__ import annotations
@@ -45,6 +47,8 @@ class InteriorCells:
 def _build(vertices: np.ndarray, faces: np.ndarray) -> dict[str, np.ndarray]:
     from scipy import ndimage
 
+    from labels.raycast import RayCaster
+
     lo_b, hi_b = vertices.min(axis=0), vertices.max(axis=0)
     pitch = float((hi_b - lo_b).max()) / CELLS_ALONG
     lo = lo_b - 2.0 * pitch  # a layer of empty cells all round: the grid's border is outside
@@ -65,7 +69,22 @@ def _build(vertices: np.ndarray, faces: np.ndarray) -> dict[str, np.ndarray]:
     # that reach the grid's border are outside, the rest are enclosed by the (closed, connected) surface
     labels, count = ndimage.label(~touched)
     border = np.unique(np.concatenate([labels[[0, -1]].ravel(), labels[:, [0, -1]].ravel(), labels[:, :, [0, -1]].ravel()]))
-    inside = (labels > 0) & ~np.isin(labels, border)
+    enclosed = np.setdiff1d(np.arange(1, count + 1), border)
+    # a pocket of the outside sealed off by the marked cells (a slot narrower than a few cells) is enclosed too:
+    # each region is kept only if the centres of up to 5 of its cells (each at least half a cell from the
+    # surface) are inside the mesh by the ray test
+    if len(enclosed):
+        flat = labels.reshape(-1)
+        order = np.argsort(flat, kind="stable")
+        starts = np.searchsorted(flat[order], enclosed)
+        ends = np.searchsorted(flat[order], enclosed, side="right")
+        picks = [order[s : min(e, s + 5)] for s, e in zip(starts, ends)]
+        centres = lo + (np.column_stack(np.unravel_index(np.concatenate(picks), tuple(shape))) + 0.5) * pitch
+        inside_pt = RayCaster([trimesh.Trimesh(vertices, faces, process=False)]).inside(centres)
+        owner = np.repeat(np.arange(len(enclosed)), [len(p) for p in picks])
+        bad = np.unique(owner[~inside_pt])
+        enclosed = np.delete(enclosed, bad)
+    inside = np.isin(labels, enclosed)
     return {"lo": lo, "pitch": np.float64(pitch), "shape": shape, "inside": inside.reshape(-1)}
 
 
@@ -94,7 +113,7 @@ def interior_cells(mesh: trimesh.Trimesh) -> InteriorCells | None:
             return None
         v = np.asarray(mesh.vertices, dtype=np.float64)
         f = np.asarray(mesh.faces, dtype=np.int64)
-        out = cached_arrays("interior_cells", 1, [v, f, CELLS_ALONG], lambda: _build(v, f))
+        out = cached_arrays("interior_cells", 2, [v, f, CELLS_ALONG], lambda: _build(v, f))
         return InteriorCells(out["lo"], float(out["pitch"]), out["shape"].astype(np.int64), out["inside"].astype(bool))
 
     return _by_content("cells", mesh, make)

@@ -34,6 +34,23 @@ def test_marked_cells_lie_wholly_inside_the_solid(name):
         assert len(k) * cells.pitch**3 > 0.6 * mesh.volume
 
 
+def test_a_cavity_behind_a_pinhole_is_not_taken_for_inside():
+    """A hollow block whose 5 cm cavity opens to the outside through a 0.6 mm channel: one closed body, and the
+    cavity is outside its solid. The channel's cells are all marked by its walls, so the cavity's cells form a
+    region the flood fill cannot reach from the border; the ray test must leave it out."""
+    outer = trimesh.creation.box(extents=[0.08, 0.08, 0.08])
+    cavity = trimesh.creation.box(extents=[0.05, 0.05, 0.05])
+    channel = trimesh.creation.cylinder(radius=0.0003, segment=[[0, 0, 0.0], [0, 0, 0.05]], sections=12)
+    mesh = trimesh.boolean.difference([outer, trimesh.boolean.union([cavity, channel], engine="manifold")], engine="manifold")
+    assert mesh.is_watertight and mesh.body_count == 1
+    cells = interior_cells(mesh)
+    k = np.argwhere(cells.inside.reshape(tuple(cells.shape)))
+    assert len(k) > 0
+    centres = cells.lo + (k + 0.5) * cells.pitch
+    assert not (np.abs(centres) < 0.025).all(axis=1).any()  # no marked cell in the cavity
+    assert mesh.contains(_cell_corners(cells, k[np.random.default_rng(0).permutation(len(k))[:400]])).all()
+
+
 def test_open_or_split_meshes_get_no_cells():
     box = trimesh.creation.box(extents=[0.05, 0.05, 0.05])
     open_box = trimesh.Trimesh(box.vertices, box.faces[:-2], process=False)
