@@ -22,7 +22,7 @@ import shapely
 from labels import shared_bvh
 from scenegen.assets import ObjectAsset
 from scenegen.errors import UsageError
-from scenegen.interior import OverlapProbe, interior_cells, surface_probes
+from scenegen.interior import InteriorCells, OverlapProbe, interior_cells, surface_probes
 from scenegen.support import SupportSurface
 
 __all__ = ["PlacementOptions", "PlacementFailure", "Placer", "yaw_matrix"]
@@ -156,7 +156,7 @@ class _Body:
     poses: np.ndarray | None
     pose_cdf: np.ndarray | None
     exact_mesh: bool
-    cells: object  # scenegen.interior.InteriorCells of the BVH's mesh, or None
+    cells: InteriorCells | None  # the cells inside the BVH's mesh
     probes: np.ndarray | None  # (P, 3) points on the BVH's mesh, or None
     volume: float  # of the BVH's mesh (m^3)
     z_min: dict = field(default_factory=dict)  # pose index (-1: upright) -> lowest hull z after it (m)

@@ -322,6 +322,7 @@ def contact_forces(
         count = state.near_count[e]
     grow = touch + contact.skip
     listed = int(0)
+    capped = contact.torsion >= 0.0
     # per finger (right, left): normal force (N), its moment about the centre of mass (N m), friction force (N)
     # and friction moment (N m), for the torsion cap
     fn_r = float(0.0)
@@ -388,27 +389,29 @@ def contact_forces(
                 in_contact = 1
                 ft, u = spring_coulomb(u, n, vt, fn, kf, cf, body.mu, dt)
                 f = f + ft
-                if b == 1:
+                if capped and b == 1:
                     ft_r = ft_r + ft
                     mt_r = mt_r + wp.cross(r, ft)
-                if b == 2:
+                if capped and b == 2:
                     ft_l = ft_l + ft
                     mt_l = mt_l + wp.cross(r, ft)
             force = force + f
             torque = torque + wp.cross(r, f)
             if b == 1:
                 fr = fr + fn * wp.abs(nh[0])
-                fn_r = fn_r + fn
-                c_r = c_r + fn * r
             if b == 2:
                 fl = fl + fn * wp.abs(nh[0])
+            if capped and b == 1:
+                fn_r = fn_r + fn
+                c_r = c_r + fn * r
+            if capped and b == 2:
                 fn_l = fn_l + fn
                 c_l = c_l + fn * r
         if in_contact != 0:
             state.anchors[e, j] = u
         elif u[0] != 0.0 or u[1] != 0.0 or u[2] != 0.0:
             state.anchors[e, j] = wp.vec3(0.0, 0.0, 0.0)  # contact lost: the spring relaxes
-    if contact.torsion >= 0.0:
+    if capped:
         axis = wp.quat_rotate(hq, wp.vec3(1.0, 0.0, 0.0))
         torque = torque - torsion_excess(fn_r, c_r, ft_r, mt_r, axis, body.mu * contact.torsion)
         torque = torque - torsion_excess(fn_l, c_l, ft_l, mt_l, axis, body.mu * contact.torsion)
