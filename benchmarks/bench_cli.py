@@ -5,7 +5,9 @@ Each call runs as its own process (``python -m scenegen.app.cli ...``). "cold" r
 (``SCENEGEN_CACHE_DIR`` set to a new temporary folder: the hand pieces' tables and the stable poses are
 computed, as on the first call after install), "warm" with the cache the cold run filled; each is the median of
 ``--repeats`` runs. Import time is what ``python -X importtime`` reports for the top-level imports of a warm
-run. The cold run is the reference: the ratio cold / warm is what the cache saves.
+run. The cold run is the reference: the ratio cold / warm is what the cache saves. make-scene of Table + 10
+Mugs also runs with ``SCENEGEN_CULL_WORKER=0``, culling in its own process instead of in the worker it starts
+ahead (``labels/cull_worker.py``): the reference for the worker.
 
     python benchmarks/bench_cli.py [--repeats 3]
 """
@@ -40,7 +42,15 @@ def calls(work: Path) -> list[tuple[str, list[str]]]:
         out.insert(3, ("  the same, --no-grasps", ["make-scene", "--support", str(TABLE_OBJ), "--support-scale", "0.025",
                                                    "--objects", str(MUG_H5), "--num-objects", "10", "--seed", "3",
                                                    "--no-grasps", "--out", str(work / "mugs_nograsps.h5")]))
+        # the reference for the culling worker: the same call culling in its own process
+        out.insert(4, ("  the same, culled in-process", ["make-scene", "--support", str(TABLE_OBJ), "--support-scale", "0.025",
+                                                        "--objects", str(MUG_H5), "--num-objects", "10", "--seed", "3",
+                                                        "--out", str(work / "mugs_here.h5")]))
     return out
+
+
+#: environment of a call beyond the cache folder
+EXTRA_ENV = {"  the same, culled in-process": {"SCENEGEN_CULL_WORKER": "0"}}
 
 
 def wall(args: list[str], env: dict, extra: list[str] = ()) -> tuple[float, str, str]:
@@ -74,9 +84,9 @@ def main() -> None:
         for name, cmd in calls(work):
             cold_times = []
             for _ in range(args.repeats):
-                env = dict(os.environ, SCENEGEN_CACHE_DIR=tempfile.mkdtemp(dir=tmp))
+                env = dict(os.environ, SCENEGEN_CACHE_DIR=tempfile.mkdtemp(dir=tmp), **EXTRA_ENV.get(name, {}))
                 cold_times.append(wall(cmd, env)[0])
-            warm_env = dict(os.environ, SCENEGEN_CACHE_DIR=str(work / "cache"))
+            warm_env = dict(os.environ, SCENEGEN_CACHE_DIR=str(work / "cache"), **EXTRA_ENV.get(name, {}))
             wall(cmd, warm_env)  # fills the cache
             warm = [wall(cmd, warm_env) for _ in range(args.repeats)]
             warm_times = [w[0] for w in warm]
@@ -89,10 +99,12 @@ def main() -> None:
         if "make-scene Table + 10 Mugs" in by:
             import re
 
-            g, ng = by["make-scene Table + 10 Mugs"][2], by["  the same, --no-grasps"][2]
+            ng = by["  the same, --no-grasps"][2]
             n = int(re.search(r"grasps: (\d+) in the scene", stdout["make-scene Table + 10 Mugs"]).group(1))
-            print(f"culling inside make-scene (warm, with grasps minus without): {n:,} grasps in {max(g - ng, 1e-3):.2f} s "
-                  f"= {n / max(g - ng, 1e-3):,.0f} grasps/s")
+            for name, how in (("make-scene Table + 10 Mugs", "culling worker"), ("  the same, culled in-process", "in-process")):
+                g = by[name][2]
+                print(f"culling inside make-scene ({how}; warm, with grasps minus without): {n:,} grasps in "
+                      f"{max(g - ng, 1e-3):.2f} s = {n / max(g - ng, 1e-3):,.0f} grasps/s")
 
 
 if __name__ == "__main__":

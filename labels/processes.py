@@ -1,5 +1,5 @@
 """Worker processes that end with their run: the parent watchdog that every process pool of the packages
-(make-dataset's scene workers, the shake simulator's CPU workers) starts in each worker."""
+(make-dataset's scene workers, the shake simulator's CPU workers, make-scene's culling worker) starts in each worker."""
 
 from __future__ import annotations
 

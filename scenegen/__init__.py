@@ -7,7 +7,7 @@ export, statistics, executors and the ``scenegen`` command) is a package of its 
 ``docs/layout.md``. Names load on first use.
 """
 
-import importlib
+from labels.lazy import lazy_names
 
 #: Where each public name lives (loaded on first use, so that ``scenegen --help`` and the light commands do not
 #: pay for trimesh, scipy and the rest).
@@ -22,21 +22,7 @@ _HOMES = {
     "scenegen.sources": ("expand_sources", "load_asset"),
     "scenegen.support": ("SupportSurface", "find_support_surfaces"),
 }
-_HOME_OF = {name: module for module, names in _HOMES.items() for name in names}
-
-
-def __getattr__(name: str):
-    module = _HOME_OF.get(name)
-    if module is None:
-        raise AttributeError(f"module 'scenegen' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(list(globals()) + list(_HOME_OF))
-
+__getattr__, __dir__ = lazy_names(__name__, _HOMES)
 
 __all__ = [
     "Dataset",

@@ -11,6 +11,7 @@ import numpy as np
 import trimesh
 
 from labels import GraspSet, Gripper, MeshCollider, collision_free_grasps, panda
+from labels.cull_worker import CullWorker
 from scenegen.assets import ObjectAsset
 from scenegen.errors import PlacementError
 from scenegen.placement import PlacementFailure, PlacementOptions, Placer
@@ -192,6 +193,7 @@ def add_scene_grasps(
     *,
     gripper: Gripper | None = None,
     grasps_for: Callable[[ObjectAsset], GraspSet | None] | None = None,
+    worker: CullWorker | None = None,
 ) -> None:
     """Compute every placed object's grasps in the scene (world frame, culled against the scene).
 
@@ -200,6 +202,8 @@ def add_scene_grasps(
         gripper: defaults to the Panda with its exact (mesh) collision model; recorded in
             ``scene.hand_model``.
         grasps_for: returns an asset's object-frame grasps (default: ``asset.grasps``); None skips it.
+        worker: a :class:`labels.cull_worker.CullWorker` started earlier for this Panda hand model, to
+            cull there (the same answers; culled here where it cannot).
     """
     gripper = gripper or panda()
     scene.hand_model = gripper.hand_model
@@ -210,8 +214,14 @@ def add_scene_grasps(
         g = grasps_for(o.asset)
         if g is not None:
             todo.append((o, g.transformed(o.T_world_object)))
-    collider = MeshCollider([o.asset.work_mesh for o in scene.objects], [o.T_world_object for o in scene.objects])
-    free = collision_free_grasps(gripper, collider, [g.transforms for _, g in todo], [index[id(o)] for o, _ in todo])
+    meshes = [o.asset.work_mesh for o in scene.objects]
+    poses = np.array([o.T_world_object for o in scene.objects], dtype=np.float64).reshape(-1, 4, 4)
+    transforms, owners = [g.transforms for _, g in todo], [index[id(o)] for o, _ in todo]
+    free = None
+    if worker is not None and worker.hand_model == gripper.hand_model:
+        free = worker.collision_free(meshes, poses, transforms, owners)
+    if free is None:
+        free = collision_free_grasps(gripper, MeshCollider(meshes, poses), transforms, owners)
     for (o, g), ok in zip(todo, free):
         source = g.label_source()
         success = g.success_of(source)

@@ -1,4 +1,5 @@
 import json
+import os
 import subprocess
 import sys
 
@@ -7,15 +8,16 @@ import numpy as np
 import trimesh
 
 
-def run(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "scenegen.app.cli", *args], capture_output=True, text=True, cwd=cwd, timeout=300)
+def run(*args, cwd=None, env=None):
+    return subprocess.run([sys.executable, "-m", "scenegen.app.cli", *args], capture_output=True, text=True, cwd=cwd, timeout=300, env=env)
 
 
 def test_make_scene_defaults_and_determinism(tmp_path):
     r = run("make-scene", "--grasps", "200", "--out", str(tmp_path / "a.h5"), "--export", str(tmp_path / "a.glb"))
     assert r.returncode == 0, r.stderr
     assert "5 objects placed" in r.stdout
-    r2 = run("make-scene", "--grasps", "200", "--out", str(tmp_path / "b.h5"))
+    # culled in this process instead of the culling worker: the same file
+    r2 = run("make-scene", "--grasps", "200", "--out", str(tmp_path / "b.h5"), env={**os.environ, "SCENEGEN_CULL_WORKER": "0"})
     assert r2.returncode == 0, r2.stderr
     assert (tmp_path / "a.h5").read_bytes() == (tmp_path / "b.h5").read_bytes()
     with h5py.File(tmp_path / "a.h5") as f:

@@ -269,6 +269,17 @@ def _check_output(flag: str, path: str | None, *, folder: bool = False) -> None:
 
 
 def _make_scene(args) -> int:
+    if args.no_grasps:
+        return _make_scene_with(args, None)
+    from labels.cull_worker import CullWorker
+
+    # started before the heavy imports: the worker imports Warp and builds the hand's tables while this
+    # process imports the rest and places the objects
+    with CullWorker(args.hand) as worker:
+        return _make_scene_with(args, worker)
+
+
+def _make_scene_with(args, worker) -> int:
     from scenegen.app.pipeline import DEMO_SOURCES, SceneRequest, build_scene
     from scenegen.scene_io import export_scene_mesh, save_scene
 
@@ -296,7 +307,9 @@ def _make_scene(args) -> int:
         label=args.label,
         hand=args.hand,
     )
-    scene = build_scene(request, progress=lambda msg: log.info("%s", msg))
+    scene = build_scene(request, progress=lambda msg: log.info("%s", msg), cull_worker=worker)
+    if worker is not None:
+        worker.close()  # before writing: its core is free again
     save_scene(args.out, scene)
     if args.export:
         export_scene_mesh(args.export, scene)

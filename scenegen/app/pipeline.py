@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from labels import GraspFile, GraspSamplingError, GraspSet, Gripper, HandModel, ObjectInfo, panda, sample_antipodal
+from labels.cull_worker import CullWorker
 from scenegen.assets import ObjectAsset, ObjectOptions
 from scenegen.sources import load_asset
 from scenegen.demo import DEMO_OBJECTS
@@ -194,6 +195,7 @@ def build_scene(
     grasp_cache: dict | None = None,
     grasp_seed: int | None = None,
     asset_cache: dict | None = None,
+    cull_worker: CullWorker | None = None,
 ) -> Scene:
     """Build one scene from a request: load, place, sample missing grasps, cull grasps in the scene.
 
@@ -205,6 +207,7 @@ def build_scene(
         grasp_cache: optional dict (source, scale, ...) -> GraspSet reused across scenes of one process.
         asset_cache: optional dict of loaded assets (with their cached stable poses and BVHs) reused
             across scenes of one process.
+        cull_worker: a :class:`labels.cull_worker.CullWorker` started earlier, to cull the scene's grasps in.
     """
     streams = scene_streams(request.seed)
     rng_objects, rng_place = streams["objects"], streams["placement"]
@@ -238,5 +241,7 @@ def build_scene(
                 except GraspSamplingError as e:  # reported; the scene goes on without this object's grasps
                     log.warning("%s: no grasps: %s", o.name, e)
                     cache[key(a)] = None
-        add_scene_grasps(scene, gripper=gripper, grasps_for=lambda a: a.grasps if a.grasps is not None else cache.get(key(a)))
+        add_scene_grasps(
+            scene, gripper=gripper, grasps_for=lambda a: a.grasps if a.grasps is not None else cache.get(key(a)), worker=cull_worker
+        )
     return scene
