@@ -16,6 +16,8 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import os
+import signal
+import sys
 from collections.abc import Sequence
 
 import numpy as np
@@ -32,6 +34,8 @@ def _serve(conn, parent: int, hand: str, device: str) -> None:
     """The worker: warm up, then answer ``("cull", ...)`` requests until ``("quit",)`` or the pipe closes."""
     from labels.processes import watch_parent
 
+    # stopped while it writes a cache entry, it removes the temporary file (labels.atomic) before it ends
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     watch_parent(parent)
     try:
         import trimesh
@@ -155,7 +159,8 @@ class CullWorker:
                 pass
             conn.close()
         if proc is not None:
-            proc.join(timeout=0.5)
+            # an idle worker ends at once; one still starting (the caller failed early) is stopped, not waited for
+            proc.join(timeout=0.05)
             if proc.is_alive():
                 proc.terminate()
                 proc.join(timeout=1.0)

@@ -1,5 +1,7 @@
 """The culling worker (labels/cull_worker.py): a forked process that culls as this one does, and falls back."""
 
+import time
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -91,3 +93,13 @@ def test_an_error_in_the_worker_is_raised_here(scene_and_grasps):
         assert worker.collision_free(meshes, poses, grasps, owners) is not None  # it goes on serving
     with pytest.raises(ValueError, match="not finite"):
         collision_free_grasps(panda(), MeshCollider(meshes, poses), bad, owners)
+
+
+def test_a_worker_closed_while_it_starts_ends_at_once():
+    """A caller that fails early (bad input) does not wait for the worker's start-up."""
+    worker = CullWorker()
+    proc = worker._proc
+    t0 = time.perf_counter()
+    worker.close()
+    assert time.perf_counter() - t0 < 1.5
+    assert not proc.is_alive()
