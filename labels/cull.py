@@ -7,6 +7,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from labels.collide import MeshCollider
+from labels.cull_worker import WorkerCollider
 from labels.gripper import Gripper
 
 __all__ = ["collision_free_grasps"]
@@ -14,7 +15,7 @@ __all__ = ["collision_free_grasps"]
 
 def collision_free_grasps(
     gripper: Gripper,
-    collider: MeshCollider,
+    collider: MeshCollider | WorkerCollider,
     T_world_grasps: Sequence[np.ndarray],
     owners: Sequence[int],
 ) -> list[np.ndarray]:
@@ -27,7 +28,8 @@ def collision_free_grasps(
 
     Args:
         gripper: the gripper, checked fully open (the pre-grasp) with its collision model.
-        collider: the scene's meshes, world frame (supports included).
+        collider: the scene's meshes, world frame (supports included); or their stand-in in a culling
+            worker (:meth:`labels.cull_worker.CullWorker.collider`).
         T_world_grasps: per object, ``(N_k, 4, 4)`` world-frame grasps.
         owners: per object, its mesh index in ``collider`` (its own mesh is ignored).
 

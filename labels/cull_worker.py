@@ -1,14 +1,16 @@
-"""Scene grasp culling in a helper process started ahead of time, so that Warp's start-up overlaps other work.
+"""Hand collision tests in a helper process started ahead of time, so that Warp's start-up overlaps other work.
 
-Culling needs Warp, and importing Warp and its kernels takes about half a second, which the caller would
-otherwise wait for at the end of building a scene. :class:`CullWorker` forks a process that imports Warp,
-compiles (or loads) the culling kernels and builds the hand's tables while the caller loads and places
-objects; the caller then hands it the scene's meshes and grasps and gets the same answers as
-:func:`labels.cull.collision_free_grasps` in its own process (the same code runs in the worker).
+Culling a scene's grasps tests the hand against the scene's meshes with Warp, and importing Warp and its
+kernels takes about half a second, which make-scene would otherwise wait for at its end. :class:`CullWorker`
+forks a process that imports Warp, loads the culling kernels and builds the hand's tables while the caller
+imports the rest, loads and places objects; :meth:`CullWorker.collider` then gives a stand-in for
+:class:`labels.collide.MeshCollider` whose ``in_collision`` runs there, with the same answers (the same code
+runs in the worker). Grasp sampling does not use it: it counts points in the closing volume with a Warp kernel
+of its own, so it imports Warp in the calling process anyway (measured: ``sample-grasps demo:box`` took
+1.9-2.0 s through a worker against 1.6-1.7 s without).
 
-Where the worker cannot help (no ``fork`` on this platform, the worker died, or it reported an error),
-:meth:`CullWorker.collision_free` returns None and the caller culls in its own process, which raises the
-error, if any, as it always did.
+Where the worker cannot help (no ``fork`` on this platform, the worker died, or it reported an error), the
+test runs in the calling process, which raises the error, if any, as it always did.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["CullWorker"]
+__all__ = ["CullWorker", "WorkerCollider"]
 
 log = logging.getLogger(__name__)
 
@@ -31,7 +33,7 @@ ENV = "SCENEGEN_CULL_WORKER"
 
 
 def _serve(conn, parent: int, hand: str, device: str) -> None:
-    """The worker: warm up, then answer ``("cull", ...)`` requests until ``("quit",)`` or the pipe closes."""
+    """The worker: warm up, then answer ``("collide", ...)`` requests until ``("quit",)`` or the pipe closes."""
     from labels.processes import watch_parent
 
     # stopped while it writes a cache entry, it removes the temporary file (labels.atomic) before it ends
@@ -42,7 +44,6 @@ def _serve(conn, parent: int, hand: str, device: str) -> None:
 
         from labels import _hand_kernels
         from labels.collide import MeshCollider
-        from labels.cull import collision_free_grasps
         from labels.gripper import panda
         from labels.warp_init import init_warp
 
@@ -50,26 +51,27 @@ def _serve(conn, parent: int, hand: str, device: str) -> None:
         wp.load_module(_hand_kernels, device=device)
         gripper = panda(hand)
         MeshCollider([], np.zeros((0, 4, 4)), device=device)._hand_of(gripper, None)  # the hand's tables
-    except Exception as e:  # reported with the first request: the caller culls in its own process
+    except Exception as e:  # reported with each request: the caller tests in its own process
         failure = f"{e.__class__.__name__}: {e}"
     else:
         failure = None
+    colliders: dict[int, object] = {}
     while True:
         try:
             msg = conn.recv()
         except (EOFError, OSError):
             return
-        if msg[0] != "cull":
+        if msg[0] != "collide":
             return
         if failure is not None:
             conn.send(("error", failure))
             continue
-        _, meshes, index, poses, transforms, owners = msg
+        _, token, meshes, poses, transforms, exclude = msg
         try:
-            distinct = [trimesh.Trimesh(v, f, process=False) for v, f in meshes]
-            collider = MeshCollider([distinct[i] for i in index], poses, device=device)
-            free = collision_free_grasps(gripper, collider, transforms, owners)
-            conn.send(("ok", free))
+            if meshes is not None:  # a new set of meshes: its collider is kept for the requests that follow
+                distinct = [trimesh.Trimesh(v, f, process=False) for v, f in meshes[0]]
+                colliders = {token: MeshCollider([distinct[i] for i in meshes[1]], poses, device=device)}
+            conn.send(("ok", colliders[token].in_collision(gripper, transforms, exclude=exclude)))
         except Exception as e:
             conn.send(("error", f"{e.__class__.__name__}: {e}"))
 
@@ -82,7 +84,7 @@ class CullWorker:
         device: the Warp device the worker culls on.
 
     Use as a context manager or call :meth:`close`. Set the environment variable ``SCENEGEN_CULL_WORKER=0``
-    to start no worker (then :meth:`collision_free` always returns None).
+    to start no worker (then every test runs in the calling process).
     """
 
     def __init__(self, hand: str = "mesh", *, device: str = "cpu") -> None:
@@ -109,42 +111,24 @@ class CullWorker:
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def collision_free(
-        self,
-        meshes: Sequence,
-        poses: np.ndarray,
-        T_world_grasps: Sequence[np.ndarray],
-        owners: Sequence[int],
-    ) -> list[np.ndarray] | None:
-        """:func:`labels.cull.collision_free_grasps` for the Panda of ``hand``, computed by the worker.
+    def collider(self, meshes: Sequence, poses: np.ndarray) -> WorkerCollider:
+        """A stand-in for ``MeshCollider(meshes, poses)`` whose tests run in this worker."""
+        return WorkerCollider(self, meshes, poses)
 
-        Args:
-            meshes: M scene meshes (trimesh), each in its own frame; the same object given twice is sent once.
-            poses: ``(M, 4, 4)`` their world poses.
-            T_world_grasps: per object, ``(N_k, 4, 4)`` world-frame grasps.
-            owners: per object, its mesh index in ``meshes``.
-
-        Returns:
-            Per object, ``(N_k,)`` bool (True: collision-free), or None where the worker could not answer.
-        """
+    def _in_collision(self, token: int, meshes, poses: np.ndarray, T: np.ndarray, exclude) -> np.ndarray | None:
+        """The worker's ``(N,)`` answer, or None where it cannot give one. ``meshes`` (the distinct meshes'
+        arrays and each mesh's index among them) go with a set's first request only."""
         if self._conn is None:
             return None
-        unique: dict[int, int] = {}
-        distinct, index = [], []
-        for m in meshes:
-            if id(m) not in unique:
-                unique[id(m)] = len(distinct)
-                distinct.append((np.asarray(m.vertices), np.asarray(m.faces)))
-            index.append(unique[id(m)])
         try:
-            self._conn.send(("cull", distinct, index, np.asarray(poses, dtype=np.float64), list(T_world_grasps), list(owners)))
+            self._conn.send(("collide", token, meshes, poses, T, exclude))
             kind, value = self._conn.recv()
         except (EOFError, OSError) as e:
-            log.debug("culling worker lost (%s): culling here", e)
+            log.debug("culling worker lost (%s): testing here", e)
             self.close()
             return None
         if kind != "ok":
-            log.debug("culling worker failed (%s): culling here", value)
+            log.debug("culling worker failed (%s): testing here", value)
             return None
         return value
 
@@ -164,3 +148,53 @@ class CullWorker:
             if proc.is_alive():
                 proc.terminate()
                 proc.join(timeout=1.0)
+
+
+class WorkerCollider:
+    """``MeshCollider(meshes, poses)`` for :meth:`in_collision`, computed in a :class:`CullWorker`: the same
+    answers. Where the worker cannot answer (gone, failed, another hand model, a partly closed hand), the
+    test runs here, on a :class:`labels.collide.MeshCollider` built on first need, which raises what it raises.
+
+    Args:
+        worker: the worker.
+        meshes: M meshes (trimesh), each in its own frame; the same object given twice is sent once.
+        poses: ``(M, 4, 4)`` their poses ``T_world_mesh``.
+    """
+
+    _tokens = 0
+
+    def __init__(self, worker: CullWorker, meshes: Sequence, poses: np.ndarray) -> None:
+        self.worker = worker
+        self.meshes = list(meshes)
+        self.poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
+        WorkerCollider._tokens += 1
+        self._token = WorkerCollider._tokens
+        self._sent = False
+        self._here = None
+
+    def __len__(self) -> int:
+        return len(self.meshes)
+
+    def in_collision(self, gripper, T_world_gripper: np.ndarray, *, exclude: np.ndarray | None = None, opening: float | None = None) -> np.ndarray:
+        """``(N,)`` bool, as :meth:`labels.collide.MeshCollider.in_collision`."""
+        if opening is None and gripper.hand_model == self.worker.hand_model:
+            meshes = None
+            if not self._sent:
+                unique: dict[int, int] = {}
+                distinct, index = [], []
+                for m in self.meshes:
+                    if id(m) not in unique:
+                        unique[id(m)] = len(distinct)
+                        distinct.append((np.asarray(m.vertices), np.asarray(m.faces)))
+                    index.append(unique[id(m)])
+                meshes = (distinct, index)
+            T = np.asarray(T_world_gripper, dtype=np.float64)
+            hit = self.worker._in_collision(self._token, meshes, self.poses, T, exclude)
+            if hit is not None:
+                self._sent = True
+                return hit
+        if self._here is None:
+            from labels.collide import MeshCollider
+
+            self._here = MeshCollider(self.meshes, self.poses)
+        return self._here.in_collision(gripper, T_world_gripper, exclude=exclude, opening=opening)

@@ -202,8 +202,8 @@ def add_scene_grasps(
         gripper: defaults to the Panda with its exact (mesh) collision model; recorded in
             ``scene.hand_model``.
         grasps_for: returns an asset's object-frame grasps (default: ``asset.grasps``); None skips it.
-        worker: a :class:`labels.cull_worker.CullWorker` started earlier for this Panda hand model, to
-            cull there (the same answers; culled here where it cannot).
+        worker: a :class:`labels.cull_worker.CullWorker` started earlier, to cull there (the same answers;
+            culled here where it cannot).
     """
     gripper = gripper or panda()
     scene.hand_model = gripper.hand_model
@@ -215,13 +215,9 @@ def add_scene_grasps(
         if g is not None:
             todo.append((o, g.transformed(o.T_world_object)))
     meshes = [o.asset.work_mesh for o in scene.objects]
-    poses = np.array([o.T_world_object for o in scene.objects], dtype=np.float64).reshape(-1, 4, 4)
-    transforms, owners = [g.transforms for _, g in todo], [index[id(o)] for o, _ in todo]
-    free = None
-    if worker is not None and worker.hand_model == gripper.hand_model:
-        free = worker.collision_free(meshes, poses, transforms, owners)
-    if free is None:
-        free = collision_free_grasps(gripper, MeshCollider(meshes, poses), transforms, owners)
+    poses = [o.T_world_object for o in scene.objects]
+    collider = MeshCollider(meshes, poses) if worker is None else worker.collider(meshes, poses)
+    free = collision_free_grasps(gripper, collider, [g.transforms for _, g in todo], [index[id(o)] for o, _ in todo])
     for (o, g), ok in zip(todo, free):
         source = g.label_source()
         success = g.success_of(source)

@@ -1,4 +1,5 @@
-"""The culling worker (labels/cull_worker.py): a forked process that culls as this one does, and falls back."""
+"""The culling worker (labels/cull_worker.py): a forked process that tests the hand as this one does, and the
+fall-back to this process where it cannot."""
 
 import time
 
@@ -6,9 +7,16 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from labels import MeshCollider, collision_free_grasps, panda
+from labels import GraspSet, MeshCollider, collision_free_grasps, panda
 from labels.cull_worker import ENV, CullWorker
 from scenegen import add_scene_grasps, demo_asset, demo_table, make_scene
+
+
+def _random_poses(rng, n, centre, spread):
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, :3, :3] = Rotation.random(n, random_state=rng.integers(2**31)).as_matrix()
+    T[:, :3, 3] = centre + rng.normal(0, spread, (n, 3)) - 0.1 * T[:, :3, 2]
+    return T
 
 
 @pytest.fixture(scope="module")
@@ -17,13 +25,8 @@ def scene_and_grasps():
     objs = [demo_asset(n) for n in ("mug", "bowl", "box", "cylinder")]
     scene = make_scene(demo_table(), objs, rng=np.random.default_rng(0), seed=0)
     rng = np.random.default_rng(1)
-    grasps, owners = [], []
-    for o in scene.placed:
-        T = np.tile(np.eye(4), (600, 1, 1))
-        T[:, :3, :3] = Rotation.random(600, random_state=rng.integers(2**31)).as_matrix()
-        T[:, :3, 3] = o.T_world_object[:3, 3] + rng.normal(0, 0.08, (600, 3)) - 0.1 * T[:, :3, 2]
-        grasps.append(T)
-        owners.append(scene.objects.index(o))
+    grasps = [_random_poses(rng, 600, o.T_world_object[:3, 3], 0.08) for o in scene.placed]
+    owners = [scene.objects.index(o) for o in scene.placed]
     meshes = [o.asset.work_mesh for o in scene.objects]
     poses = np.array([o.T_world_object for o in scene.objects])
     return scene, meshes, poses, grasps, owners
@@ -32,67 +35,71 @@ def scene_and_grasps():
 @pytest.mark.parametrize("hand", ["mesh", "boxes"])
 def test_the_worker_answers_as_culling_here(scene_and_grasps, hand):
     _, meshes, poses, grasps, owners = scene_and_grasps
-    with CullWorker(hand) as worker:
-        got = worker.collision_free(meshes, poses, grasps, owners)
     here = collision_free_grasps(panda(hand), MeshCollider(meshes, poses), grasps, owners)
-    assert got is not None and len(got) == len(here)
+    with CullWorker(hand) as worker:
+        remote = worker.collider(meshes, poses)
+        got = collision_free_grasps(panda(hand), remote, grasps, owners)
+        assert remote._here is None  # answered by the worker
+        # the meshes went with the first request only; a second one reuses the worker's collider
+        again = collision_free_grasps(panda(hand), remote, grasps[:1], owners[:1])
     for a, b in zip(got, here):
         np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(again[0], here[0])
     free = np.concatenate(here)
     assert 0.05 < free.mean() < 0.95  # both answers occur
 
 
-def test_scene_grasps_are_the_same_with_and_without_a_worker(scene_and_grasps, monkeypatch):
+def test_scene_grasps_are_the_same_with_and_without_a_worker(scene_and_grasps):
     scene, *_ = scene_and_grasps
-    from labels import GraspSet
-
     rng = np.random.default_rng(2)
     for o in scene.placed:  # object-frame grasps for every placed object
-        T = np.tile(np.eye(4), (300, 1, 1))
-        T[:, :3, :3] = Rotation.random(300, random_state=rng.integers(2**31)).as_matrix()
-        T[:, :3, 3] = rng.normal(0, 0.06, (300, 3))
-        o.asset.grasps = GraspSet(T)
+        o.asset.grasps = GraspSet(_random_poses(rng, 300, np.zeros(3), 0.06))
     try:
         add_scene_grasps(scene)
         here = [o.grasps.collision_free.copy() for o in scene.placed]
-        with CullWorker("mesh") as worker:
-            add_scene_grasps(scene, worker=worker)
-        assert worker.hand_model == "panda/mesh"
-        for o, h in zip(scene.placed, here):
-            np.testing.assert_array_equal(o.grasps.collision_free, h)
-        # a worker for another hand model is not used: the boxes hand culls here
-        with CullWorker("boxes") as worker:
-            add_scene_grasps(scene, worker=worker)
-        for o, h in zip(scene.placed, here):
-            np.testing.assert_array_equal(o.grasps.collision_free, h)
+        assert 0 < np.concatenate(here).mean() < 1
+        for hand in ("mesh", "boxes"):  # a worker for another hand model is not used: the test runs here
+            with CullWorker(hand) as worker:
+                add_scene_grasps(scene, worker=worker)
+            assert worker.hand_model == f"panda/{hand}"
+            for o, h in zip(scene.placed, here):
+                np.testing.assert_array_equal(o.grasps.collision_free, h)
     finally:
         for o in scene.placed:
             o.asset.grasps = None
 
 
-def test_a_dead_worker_or_none_leaves_culling_here(scene_and_grasps, monkeypatch):
+def test_a_dead_closed_or_switched_off_worker_leaves_the_test_here(scene_and_grasps, monkeypatch):
     _, meshes, poses, grasps, owners = scene_and_grasps
+    here = collision_free_grasps(panda(), MeshCollider(meshes, poses), grasps, owners)
     worker = CullWorker()
     worker._proc.kill()
     worker._proc.join()
-    assert worker.collision_free(meshes, poses, grasps, owners) is None
+    remote = worker.collider(meshes, poses)
+    got = collision_free_grasps(panda(), remote, grasps, owners)
+    assert remote._here is not None and worker._proc is None  # tested here; the lost worker is let go
     worker.close()
-    assert worker.collision_free(meshes, poses, grasps, owners) is None  # closed: no answer, no error
     monkeypatch.setenv(ENV, "0")
     with CullWorker() as off:
-        assert off._proc is None and off.collision_free(meshes, poses, grasps, owners) is None
+        assert off._proc is None
+        got_off = collision_free_grasps(panda(), off.collider(meshes, poses), grasps, owners)
+    for a, b, c in zip(got, got_off, here):
+        np.testing.assert_array_equal(a, c)
+        np.testing.assert_array_equal(b, c)
 
 
 def test_an_error_in_the_worker_is_raised_here(scene_and_grasps):
-    """Bad input fails in the worker; the caller then culls itself and raises the error as it always did."""
+    """Bad input fails in the worker; the test then runs here and raises the error as it always did, and the
+    worker goes on serving."""
     _, meshes, poses, grasps, owners = scene_and_grasps
     bad = [g.copy() for g in grasps]
     bad[0][3, 0, 3] = np.nan
     with CullWorker() as worker:
-        assert worker.collision_free(meshes, poses, bad, owners) is None
-        assert worker.collision_free(meshes, poses, grasps, owners) is not None  # it goes on serving
-    with pytest.raises(ValueError, match="not finite"):
-        collision_free_grasps(panda(), MeshCollider(meshes, poses), bad, owners)
+        with pytest.raises(ValueError, match="not finite"):
+            collision_free_grasps(panda(), worker.collider(meshes, poses), bad, owners)
+        remote = worker.collider(meshes, poses)
+        collision_free_grasps(panda(), remote, grasps, owners)
+        assert remote._here is None
 
 
 def test_a_worker_closed_while_it_starts_ends_at_once():
