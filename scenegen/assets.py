@@ -209,7 +209,10 @@ WORK_MESH_FACES = 50_000
 
 #: Stable poses are computed on the convex hull decimated to at most this many faces (bounded work: a
 #: 327,680-face sphere's hull has 163,842 vertices, on which trimesh's search does not finish in minutes).
-STABLE_POSE_HULL_FACES = 1000
+#: Up to here trimesh's search on the hull itself takes about 0.1 ms per face (0.29 s for the demo bowl's
+#: 2,764; 2.7 s at worst, a 5,120-face sphere whose every face is a stable pose), less than importing open3d
+#: for the decimation (about 1.1 s, once per process).
+STABLE_POSE_HULL_FACES = 3000
 
 
 def stable_pose_hull(mesh: trimesh.Trimesh, *, max_faces: int = STABLE_POSE_HULL_FACES) -> trimesh.Trimesh:

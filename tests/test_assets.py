@@ -180,7 +180,8 @@ def test_inside_out_box_faces_out_and_gets_grasps(tmp_path, suffix):
 
 
 def test_stable_poses_of_a_fine_sphere_are_bounded():
-    """A 327,680-face sphere: stable poses come from its hull decimated to at most 1000 faces, in bounded time."""
+    """A 327,680-face sphere: stable poses come from its hull decimated to at most STABLE_POSE_HULL_FACES faces, in
+    bounded time."""
     import time
 
     from scenegen.assets import STABLE_POSE_HULL_FACES, ObjectAsset, stable_pose_hull
