@@ -1,13 +1,19 @@
 """Hand collision tests in a helper process started ahead of time, so that Warp's start-up overlaps other work.
 
 Culling a scene's grasps tests the hand against the scene's meshes with Warp, and importing Warp and its
-kernels takes about half a second, which make-scene would otherwise wait for at its end. :class:`CullWorker`
-forks a process that imports Warp, loads the culling kernels and builds the hand's tables while the caller
-imports the rest, loads and places objects; :meth:`CullWorker.collider` then gives a stand-in for
+kernels takes a quarter to half a second, which make-scene would otherwise wait for at its end.
+:class:`CullWorker` forks a process that imports Warp, loads the culling kernels and builds the hand's tables
+while the caller loads and places objects; :meth:`CullWorker.collider` then gives a stand-in for
 :class:`labels.collide.MeshCollider` whose ``in_collision`` runs there, with the same answers (the same code
 runs in the worker). Grasp sampling does not use it: it counts points in the closing volume with a Warp kernel
 of its own, so it imports Warp in the calling process anyway (measured: ``sample-grasps demo:box`` took
 1.9-2.0 s through a worker against 1.6-1.7 s without).
+
+make-scene forks it once its own imports are done, so that the worker inherits trimesh and the rest: forked
+before them, both processes imported trimesh, which on 2 quiet cores cost 0.45 s of CPU for no wall time
+(make-scene of Table + 10 Mugs, 5 runs each way: 1.07 s against 1.03 s in-process); forked after them, 1.09 s
+against 1.11 s, with 0.09 s more CPU. The gain is the part of Warp's start-up that the loading and placing
+hide (on a loaded machine, 0.1-0.45 s in this session's runs).
 
 Where the worker cannot help (no ``fork`` on this platform, the worker died, or it reported an error), the
 test runs in the calling process, which raises the error, if any, as it always did.
