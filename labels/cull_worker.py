@@ -13,7 +13,7 @@ make-scene forks it once its own imports are done, so that the worker inherits t
 before them, both processes imported trimesh, which on 2 quiet cores cost 0.45 s of CPU for no wall time
 (make-scene of Table + 10 Mugs, 5 runs each way: 1.07 s against 1.03 s in-process); forked after them, 1.09 s
 against 1.11 s, with 0.09 s more CPU. The gain is the part of Warp's start-up that the loading and placing
-hide (on a loaded machine, 0.1-0.45 s in this session's runs).
+hide; when the machine was busy (the same call taking 1.7-3.4 s), the early fork saved 0.1-0.45 s.
 
 Where the worker cannot help (no ``fork`` on this platform, the worker died, or it reported an error), the
 test runs in the calling process, which raises the error, if any, as it always did.
