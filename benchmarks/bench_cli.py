@@ -7,7 +7,8 @@ computed, as on the first call after install), "warm" with the cache the cold ru
 ``--repeats`` runs. Import time is what ``python -X importtime`` reports for the top-level imports of a warm
 run. The cold run is the reference: the ratio cold / warm is what the cache saves. make-scene of Table + 10
 Mugs also runs with ``SCENEGEN_CULL_WORKER=0``, culling in its own process instead of in the worker it starts
-ahead (``labels/cull_worker.py``): the reference for the worker.
+ahead (``labels/cull_worker.py``): the reference for the worker. The culling's share (with grasps minus
+without) comes from rounds of the three calls in turn, the median of each round's difference.
 
     python benchmarks/bench_cli.py [--repeats 3]
 """
@@ -95,17 +96,30 @@ def main() -> None:
             rows.append((name, float(np.median(cold_times)), float(np.median(warm_times)), imp))
             print(f"{name:<30} cold {rows[-1][1]:6.2f} s   warm {rows[-1][2]:6.2f} s   imports {imp:5.2f} s   "
                   f"cold/warm {rows[-1][1] / rows[-1][2]:4.1f}x", flush=True)
-        by = {r[0]: r for r in rows}
-        if "make-scene Table + 10 Mugs" in by:
-            import re
+        if "make-scene Table + 10 Mugs" in stdout:
+            culling(work, calls(work), stdout["make-scene Table + 10 Mugs"], max(args.repeats, 5))
 
-            ng = by["  the same, --no-grasps"][2]
-            n = int(re.search(r"grasps: (\d+) in the scene", stdout["make-scene Table + 10 Mugs"]).group(1))
-            for name, how in (("make-scene Table + 10 Mugs", "culling worker"), ("  the same, culled in-process", "in-process")):
-                g = by[name][2]
-                print(f"culling inside make-scene ({how}; warm, with grasps minus without): {n:,} grasps in "
-                      f"{max(g - ng, 1e-3):.2f} s = {n / max(g - ng, 1e-3):,.0f} grasps/s")
 
+def culling(work: Path, cmds: list[tuple[str, list[str]]], out: str, rounds: int) -> None:
+    """The culling's share of make-scene: the three Table + 10 Mugs calls run in turn, ``rounds`` times, from
+    the warm cache, and each round's "with grasps minus without", so that a drift of the machine's speed
+    between the calls does not enter the difference; the median over the rounds."""
+    import re
+
+    by = dict(cmds)
+    names = ("make-scene Table + 10 Mugs", "  the same, --no-grasps", "  the same, culled in-process")
+    times: dict[str, list[float]] = {k: [] for k in names}
+    for _ in range(rounds):
+        for k in names:
+            env = dict(os.environ, SCENEGEN_CACHE_DIR=str(work / "cache"), **EXTRA_ENV.get(k, {}))
+            times[k].append(wall(by[k], env)[0])
+    n = int(re.search(r"grasps: (\d+) in the scene", out).group(1))
+    without = np.array(times[names[1]])
+    for k, how in ((names[0], "culling worker"), (names[2], "in-process")):
+        d = float(np.median(np.array(times[k]) - without))
+        rate = f"{n / d:,.0f} grasps/s" if d > 0 else "within the noise"
+        print(f"culling inside make-scene ({how}; warm, with grasps minus without, median of {rounds} rounds): "
+              f"{n:,} grasps in {d:.3f} s = {rate}  (with {np.median(times[k]):.2f} s, without {np.median(without):.2f} s)")
 
 if __name__ == "__main__":
     main()
