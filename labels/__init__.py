@@ -4,43 +4,17 @@ This package never imports ``scenegen``; it works on meshes, poses and its own r
 use, so that a light submodule (``labels.cull_worker``, ``labels.diskcache``) can be imported without trimesh.
 """
 
-from labels.lazy import lazy_names
+import lazy_loader
 
 #: Where each public name lives.
 _HOMES = {
-    "labels.acronym": ("GraspFile", "GraspFileError", "ObjectInfo", "load_grasps", "read_grasp_file", "update_qualities", "write_grasp_file"),
-    "labels.antipodal": ("GraspSamplingError", "SamplingResult", "sample_antipodal"),
-    "labels.atomic": ("atomic_output",),
-    "labels.collide": ("MeshCollider", "bvh_model", "shared_bvh"),
-    "labels.raycast": ("RayCaster",),
-    "labels.cull": ("collision_free_grasps",),
-    "labels.grasps": ("SUCCESS_KEY", "GraspSet", "check_rigid"),
-    "labels.gripper": ("HAND_MODELS", "Gripper", "HandModel", "panda"),
+    "acronym": ("GraspFile", "GraspFileError", "ObjectInfo", "load_grasps", "read_grasp_file", "update_qualities", "write_grasp_file"),
+    "antipodal": ("GraspSamplingError", "SamplingResult", "sample_antipodal"),
+    "atomic": ("atomic_output",),
+    "collide": ("MeshCollider", "bvh_model", "shared_bvh"),
+    "raycast": ("RayCaster",),
+    "cull": ("collision_free_grasps",),
+    "grasps": ("SUCCESS_KEY", "GraspSet", "check_rigid"),
+    "gripper": ("HAND_MODELS", "Gripper", "HandModel", "panda"),
 }
-__getattr__, __dir__ = lazy_names(__name__, _HOMES)
-
-__all__ = [
-    "Gripper",
-    "HAND_MODELS",
-    "HandModel",
-    "panda",
-    "GraspSet",
-    "SUCCESS_KEY",
-    "check_rigid",
-    "GraspFile",
-    "update_qualities",
-    "GraspFileError",
-    "ObjectInfo",
-    "load_grasps",
-    "read_grasp_file",
-    "write_grasp_file",
-    "GraspSamplingError",
-    "SamplingResult",
-    "sample_antipodal",
-    "MeshCollider",
-    "bvh_model",
-    "shared_bvh",
-    "RayCaster",
-    "collision_free_grasps",
-    "atomic_output",
-]
+__getattr__, __dir__, __all__ = lazy_loader.attach(__name__, submod_attrs=_HOMES)

@@ -7,52 +7,19 @@ export, statistics, executors and the ``scenegen`` command) is a package of its 
 ``docs/layout.md``. Names load on first use.
 """
 
-from labels.lazy import lazy_names
+import lazy_loader
 
 #: Where each public name lives (loaded on first use, so that ``scenegen --help`` and the light commands do not
 #: pay for trimesh, scipy and the rest).
 _HOMES = {
-    "scenegen.assets": ("ObjectAsset", "ObjectOptions", "load_mesh"),
-    "scenegen.dataset_files": ("Dataset", "DatasetScene"),
-    "scenegen.demo": ("DEMO_OBJECTS", "demo_asset", "demo_table"),
-    "scenegen.errors": ("DatasetError", "MeshError", "PlacementError", "SceneFileError", "ScenegenError", "SupportError", "UsageError", "ViewFileError"),
-    "scenegen.placement": ("PlacementFailure", "PlacementOptions"),
-    "scenegen.scene": ("Scene", "SceneGrasps", "SceneObject", "add_scene_grasps", "make_scene"),
-    "scenegen.scene_io": ("export_scene_mesh", "load_scene", "save_scene"),
-    "scenegen.sources": ("expand_sources", "load_asset"),
-    "scenegen.support": ("SupportSurface", "find_support_surfaces"),
+    "assets": ("ObjectAsset", "ObjectOptions", "load_mesh"),
+    "dataset_files": ("Dataset", "DatasetScene"),
+    "demo": ("DEMO_OBJECTS", "demo_asset", "demo_table"),
+    "errors": ("DatasetError", "MeshError", "PlacementError", "SceneFileError", "ScenegenError", "SupportError", "UsageError", "ViewFileError"),
+    "placement": ("PlacementFailure", "PlacementOptions"),
+    "scene": ("Scene", "SceneGrasps", "SceneObject", "add_scene_grasps", "make_scene"),
+    "scene_io": ("export_scene_mesh", "load_scene", "save_scene"),
+    "sources": ("expand_sources", "load_asset"),
+    "support": ("SupportSurface", "find_support_surfaces"),
 }
-__getattr__, __dir__ = lazy_names(__name__, _HOMES)
-
-__all__ = [
-    "Dataset",
-    "DatasetScene",
-    "ObjectAsset",
-    "ObjectOptions",
-    "load_asset",
-    "expand_sources",
-    "load_mesh",
-    "DEMO_OBJECTS",
-    "demo_asset",
-    "demo_table",
-    "ScenegenError",
-    "MeshError",
-    "SupportError",
-    "PlacementError",
-    "SceneFileError",
-    "ViewFileError",
-    "DatasetError",
-    "UsageError",
-    "PlacementOptions",
-    "PlacementFailure",
-    "Scene",
-    "SceneObject",
-    "SceneGrasps",
-    "make_scene",
-    "add_scene_grasps",
-    "load_scene",
-    "save_scene",
-    "export_scene_mesh",
-    "SupportSurface",
-    "find_support_surfaces",
-]
+__getattr__, __dir__, __all__ = lazy_loader.attach(__name__, submod_attrs=_HOMES)
