@@ -26,6 +26,34 @@ def test_make_scene_defaults_and_determinism(tmp_path):
     assert len(trimesh.load(tmp_path / "a.glb").geometry) == 6
 
 
+CULLED_BY_WORKER = """
+import sys
+import labels.cull_worker as w
+import scenegen.app.cli as cli
+
+answers = []
+test = w.WorkerCollider.in_collision
+
+
+def recorded(self, *args, **kwargs):
+    out = test(self, *args, **kwargs)
+    answers.append(self._here is None)  # True: the worker answered, nothing was built here
+    return out
+
+
+w.WorkerCollider.in_collision = recorded
+assert cli.main(["make-scene", "--grasps", "50", "--out", sys.argv[1]]) == 0
+assert answers == [True], answers
+"""
+
+
+def test_make_scene_culls_in_its_worker(tmp_path):
+    """make-scene hands its culling to the worker it forks, and the worker answers (a fall-back to culling
+    in-process would write the same file, so this is checked on its own)."""
+    r = subprocess.run([sys.executable, "-c", CULLED_BY_WORKER, str(tmp_path / "a.h5")], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+
+
 def test_make_scene_acronym_objects(tmp_path, mug_h5, table_obj):
     r = run(
         "make-scene", "--support", str(table_obj), "--support-scale", "0.025", "--objects", str(mug_h5),
