@@ -362,6 +362,19 @@ class _Hand:
         return fcl.CollisionObject(self._fcl[k], fcl.Transform(R, t))
 
 
+def distinct_meshes(meshes: Sequence[trimesh.Trimesh]) -> tuple[list[trimesh.Trimesh], list[int]]:
+    """The distinct mesh objects of ``meshes`` (the same object given twice counts once, in first-seen order)
+    and, per given mesh, its index among them."""
+    first: dict[int, int] = {}
+    distinct, index = [], []
+    for mesh in meshes:
+        if id(mesh) not in first:
+            first[id(mesh)] = len(distinct)
+            distinct.append(mesh)
+        index.append(first[id(mesh)])
+    return distinct, index
+
+
 def _default_threads() -> int:
     """Threads for CPU launches: ``OMP_NUM_THREADS`` where set (worker processes set it to 1), else the CPU count."""
     env = os.environ.get("OMP_NUM_THREADS", "")
@@ -479,13 +492,7 @@ class MeshCollider:
             from labels.warp_init import init_warp
 
             wp = init_warp()
-            unique: dict[int, int] = {}
-            distinct, index = [], []
-            for mesh in self._meshes:
-                if id(mesh) not in unique:
-                    unique[id(mesh)] = len(distinct)
-                    distinct.append(mesh)
-                index.append(unique[id(mesh)])
+            distinct, index = distinct_meshes(self._meshes)
             trees = _trees(distinct, self.device)
             trees.root = wp.array(trees.root.numpy()[index], dtype=wp.int32, device=self.device)
             # world-frame bounds of each posed mesh (from its vertices; zeros for a mesh without faces)

@@ -186,14 +186,10 @@ class WorkerCollider:
         if opening is None and gripper.hand_model == self.worker.hand_model:
             meshes = None
             if not self._sent:
-                unique: dict[int, int] = {}
-                distinct, index = [], []
-                for m in self.meshes:
-                    if id(m) not in unique:
-                        unique[id(m)] = len(distinct)
-                        distinct.append((np.asarray(m.vertices), np.asarray(m.faces)))
-                    index.append(unique[id(m)])
-                meshes = (distinct, index)
+                from labels.collide import distinct_meshes
+
+                distinct, index = distinct_meshes(self.meshes)
+                meshes = ([(np.asarray(m.vertices), np.asarray(m.faces)) for m in distinct], index)
             T = np.asarray(T_world_gripper, dtype=np.float64)
             hit = self.worker._in_collision(self._token, meshes, self.poses, T, exclude)
             if hit is not None:
