@@ -154,6 +154,9 @@ class CullWorker:
             if proc.is_alive():
                 proc.terminate()
                 proc.join(timeout=1.0)
+            if proc.is_alive():  # SIGTERM waits for the interpreter; a worker inside a long C call is killed
+                proc.kill()
+                proc.join()
 
 
 class WorkerCollider:

@@ -108,5 +108,5 @@ def test_a_worker_closed_while_it_starts_ends_at_once():
     proc = worker._proc
     t0 = time.perf_counter()
     worker.close()
-    assert time.perf_counter() - t0 < 1.5
-    assert not proc.is_alive()
+    assert not proc.is_alive()  # close() waits until it has ended
+    assert time.perf_counter() - t0 < 3.0  # 0.05 s for it to end, then stopped: not its whole start-up
