@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
 
 import fcl
 import numpy as np
@@ -115,12 +114,9 @@ def _cached_triangle_tree(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray
     return t["bounds"], t["first"], t["count"], t["order"]
 
 
-def _trees(meshes: Sequence[trimesh.Trimesh], device: str):
-    """The meshes' triangle trees as one :class:`labels._hand_kernels.Trees` struct (float64, mesh frames)."""
-    from labels import _hand_kernels
-    from labels.warp_init import init_warp
-
-    wp = init_warp()
+def _tree_arrays(meshes: Sequence[trimesh.Trimesh]) -> dict[str, np.ndarray]:
+    """The meshes' triangle trees in shared arrays (float64, mesh frames), as :mod:`labels.hand_status` names
+    them (``tree_root``, ``tree_lo``, ...; :class:`labels._hand_kernels.Trees`)."""
     verts, faces, lo, hi, first, count, roots = [], [], [], [], [], [], []
     n_verts = n_faces = n_nodes = 0
     for mesh in meshes:
@@ -143,15 +139,12 @@ def _trees(meshes: Sequence[trimesh.Trimesh], device: str):
     if n_nodes == 0:  # no mesh has faces: one dummy node that no query reaches
         lo, hi, first, count = [np.zeros((1, 3))], [np.zeros((1, 3))], [np.zeros(1, np.int32)], [np.zeros(1, np.int32)]
         verts, faces = [np.zeros((1, 3))], [np.zeros((1, 3), np.int32)]
-    s = _hand_kernels.Trees()
-    s.root = wp.array(np.asarray(roots, dtype=np.int32), dtype=wp.int32, device=device)
-    s.lo = wp.array(np.concatenate(lo), dtype=wp.vec3d, device=device)
-    s.hi = wp.array(np.concatenate(hi), dtype=wp.vec3d, device=device)
-    s.first = wp.array(np.concatenate(first).astype(np.int32), dtype=wp.int32, device=device)
-    s.count = wp.array(np.concatenate(count).astype(np.int32), dtype=wp.int32, device=device)
-    s.verts = wp.array(np.concatenate(verts), dtype=wp.vec3d, device=device)
-    s.faces = wp.array(np.concatenate(faces).astype(np.int32), dtype=wp.vec3i, device=device)
-    return s
+    return {
+        "tree_root": np.asarray(roots, dtype=np.int32),
+        "tree_lo": np.concatenate(lo), "tree_hi": np.concatenate(hi),
+        "tree_first": np.concatenate(first).astype(np.int32), "tree_count": np.concatenate(count).astype(np.int32),
+        "tree_verts": np.concatenate(verts), "tree_faces": np.concatenate(faces).astype(np.int32),
+    }
 
 
 def _face_planes(mesh: trimesh.Trimesh) -> np.ndarray:
@@ -310,47 +303,52 @@ def _piece_tables(piece: trimesh.Trimesh, planes: np.ndarray, lo: np.ndarray, hi
 
 
 class _Hand:
-    """A hand as kernel input: P pieces (solid boxes or closed surfaces), gripper frame, and their FCL shapes."""
+    """A hand as kernel input: P pieces (solid boxes or closed surfaces), gripper frame, and their FCL shapes.
 
-    def __init__(self, pieces: Sequence[trimesh.Trimesh], solid: bool, device: str) -> None:
-        from labels import _hand_kernels
-        from labels.warp_init import init_warp
+    ``arrays`` holds the kernel's input as NumPy arrays (:mod:`labels.hand_status`), so that building it needs
+    no Warp; the Warp struct is made from them on first use per device (:meth:`struct`)."""
 
-        wp = init_warp()
+    def __init__(self, pieces: Sequence[trimesh.Trimesh], solid: bool, key) -> None:
         self.pieces = list(pieces)
         self.solid = solid
+        #: identifies the hand's geometry (a culling worker keeps its struct under it)
+        self.key = key
         lo = np.array([p.bounds[0] for p in self.pieces], dtype=np.float64)
         hi = np.array([p.bounds[1] for p in self.pieces], dtype=np.float64)
         self.centres, self.halves = (lo + hi) / 2, (hi - lo) / 2
         # a ball around the whole hand (the centre of its bounds, out to the farthest box corner)
         c = (lo.min(axis=0) + hi.max(axis=0)) / 2
         r = float(np.max(np.linalg.norm(np.abs(self.centres - c) + self.halves, axis=1)))
-        self.sphere = wp.vec4d(*c, r * (1 + 1e-9) + 1e-9)
-        s = _hand_kernels.HandPieces()
-        s.solid = wp.array(np.full(len(self.pieces), int(solid), dtype=np.int32), dtype=wp.int32, device=device)
-        s.centre = wp.array(self.centres, dtype=wp.vec3d, device=device)
-        s.half = wp.array(self.halves, dtype=wp.vec3d, device=device)
-        s.trees = _trees([trimesh.Trimesh() if solid else p for p in self.pieces], device)
+        a = {"solid": np.full(len(self.pieces), int(solid), dtype=np.int32), "centre": self.centres, "half": self.halves,
+             "sphere": np.array([*c, r * (1 + 1e-9) + 1e-9])}
+        a.update(_tree_arrays([trimesh.Trimesh() if solid else p for p in self.pieces]))
         planes = [np.zeros((0, 4)) if solid or not p.is_convex else _face_planes(p) for p in self.pieces]
         counts = np.array([len(q) for q in planes], dtype=np.int32)
-        s.plane_count = wp.array(counts, dtype=wp.int32, device=device)
-        s.plane_first = wp.array(np.r_[0, np.cumsum(counts)[:-1]].astype(np.int32), dtype=wp.int32, device=device)
-        all_planes = np.concatenate(planes) if counts.sum() else np.zeros((1, 4))
-        s.planes = wp.array(all_planes, dtype=wp.vec4d, device=device)
+        a["plane_count"] = counts
+        a["plane_first"] = np.r_[0, np.cumsum(counts)[:-1]].astype(np.int32)
+        a["planes"] = np.concatenate(planes) if counts.sum() else np.zeros((1, 4))
         tables = [_piece_tables(p, q, lo_, hi_) for p, q, lo_, hi_ in zip(self.pieces, planes, lo, hi)]
-        s.max_fit_width = wp.array(np.array([float(t["max_fit_width"]) for t in tables]), dtype=wp.float64, device=device)
-        s.inner_centre = wp.array(np.array([t["inner_centre"] for t in tables]), dtype=wp.vec3d, device=device)
-        s.inner_half = wp.array(np.array([t["inner_half"] for t in tables]), dtype=wp.vec3d, device=device)
-        grids = [(t["grid_origin"], float(t["grid_cell"]), t["grid"], t["sdf"]) for t in tables]
-        s.grid_origin = wp.array(np.array([g[0] for g in grids]), dtype=wp.vec3d, device=device)
-        s.grid_cell = wp.array(np.array([g[1] for g in grids]), dtype=wp.float64, device=device)
-        s.grid_dims = wp.array(np.array([g[2].shape for g in grids], dtype=np.int32), dtype=wp.vec3i, device=device)
-        sizes = np.array([g[2].size for g in grids])
-        s.grid_offset = wp.array(np.r_[0, np.cumsum(sizes)[:-1]].astype(np.int32), dtype=wp.int32, device=device)
-        s.grid = wp.array(np.concatenate([g[2].reshape(-1) for g in grids]).astype(np.int16), dtype=wp.int16, device=device)
-        s.sdf = wp.array(np.concatenate([g[3].reshape(-1) for g in grids]).astype(np.float32), dtype=wp.float32, device=device)
-        self.struct = s
+        a["max_fit_width"] = np.array([float(t["max_fit_width"]) for t in tables])
+        a["inner_centre"] = np.array([t["inner_centre"] for t in tables])
+        a["inner_half"] = np.array([t["inner_half"] for t in tables])
+        a["grid_origin"] = np.array([t["grid_origin"] for t in tables])
+        a["grid_cell"] = np.array([float(t["grid_cell"]) for t in tables])
+        a["grid_dims"] = np.array([t["grid"].shape for t in tables], dtype=np.int32)
+        sizes = np.array([t["grid"].size for t in tables])
+        a["grid_offset"] = np.r_[0, np.cumsum(sizes)[:-1]].astype(np.int32)
+        a["grid"] = np.concatenate([t["grid"].reshape(-1) for t in tables]).astype(np.int16)
+        a["sdf"] = np.concatenate([t["sdf"].reshape(-1) for t in tables]).astype(np.float32)
+        self.arrays = a
+        self._structs: dict = {}
         self._fcl: list | None = None
+
+    def struct(self, device: str):
+        """The kernel's :class:`labels._hand_kernels.HandPieces` on ``device`` (built once)."""
+        if device not in self._structs:
+            from labels.hand_status import hand_struct
+
+            self._structs[device] = hand_struct(self.arrays, device)
+        return self._structs[device]
 
     def fcl_object(self, k: int, T_world_gripper: np.ndarray) -> fcl.CollisionObject:
         """Piece ``k`` at ``T_world_gripper`` as an FCL object (a box, or a BVH of its surface)."""
@@ -375,13 +373,6 @@ def distinct_meshes(meshes: Sequence[trimesh.Trimesh]) -> tuple[list[trimesh.Tri
     return distinct, index
 
 
-def _default_threads() -> int:
-    """Threads for CPU launches: ``OMP_NUM_THREADS`` where set (worker processes set it to 1), else the CPU count."""
-    env = os.environ.get("OMP_NUM_THREADS", "")
-    n = int(env) if env.isdigit() and int(env) > 0 else (os.cpu_count() or 1)
-    return max(1, min(8, n))
-
-
 class MeshCollider:
     """Collision geometry of M posed meshes, for many gripper queries.
 
@@ -393,7 +384,12 @@ class MeshCollider:
             are the same on every device.
         threads: CPU launches split the grasps over this many threads (default: ``OMP_NUM_THREADS`` where
             set, as in scenegen's worker processes, else the CPU count; at most 8).
+        status_by: where the kernel runs, if not here: an object with :meth:`labels.cull_worker.CullWorker.status`'s
+            signature (a culling worker). It gets the hand's and the scene's arrays and returns the kernel's
+            answer, or None where it cannot (then the kernel runs here); FCL's part stays here.
     """
+
+    _tokens = 0
 
     def __init__(
         self,
@@ -403,7 +399,10 @@ class MeshCollider:
         bvhs: Sequence[fcl.BVHModel] | None = None,
         device: str = "cpu",
         threads: int | None = None,
+        status_by=None,
     ) -> None:
+        from labels.hand_status import default_threads
+
         poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
         if len(poses) != len(meshes):
             raise ValueError(f"{len(meshes)} meshes but {len(poses)} poses")
@@ -411,11 +410,16 @@ class MeshCollider:
             raise ValueError(f"mesh poses {np.flatnonzero(~np.isfinite(poses).all(axis=(1, 2))).tolist()} are not finite")
         self.poses = poses
         self.device = device
-        self.threads = _default_threads() if threads is None else max(1, int(threads))
+        self.threads = default_threads() if threads is None else max(1, int(threads))
+        self.status_by = status_by
         self._meshes = list(meshes)
         self._bvhs = None if bvhs is None else list(bvhs)
         self._objects: list[fcl.CollisionObject] | None = None
         self._scene = None
+        self._scene_structs: dict = {}
+        MeshCollider._tokens += 1
+        #: identifies this collider's scene (a culling worker keeps its struct under it)
+        self._token = (os.getpid(), MeshCollider._tokens)
         self._hands: dict = {}
         self._request = fcl.CollisionRequest()
         #: how many FCL calls the last query needed (its undecided (grasp, piece, mesh) triples)
@@ -477,24 +481,22 @@ class MeshCollider:
         boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 2, 3)
         key = ("boxes", boxes.tobytes())
         if key not in self._hands:
-            self._hands[key] = _Hand(box_meshes(boxes), True, self.device)
+            self._hands[key] = _Hand(box_meshes(boxes), True, key)
         return self._hands[key]
 
     def _hand_of(self, gripper: Gripper, opening: float | None) -> _Hand:
-        # built once per hand geometry (its collision pieces' content), opening and device, in this stage's cache
+        # built once per hand geometry (its collision pieces' content) and opening, in this stage's cache
         pieces = gripper.collision_pieces(opening)
-        key = (gripper.collision, str(self.device), tuple((hash(p), len(p.faces)) for p in pieces))
-        return _remember(_HANDS, key, lambda: _Hand(pieces, gripper.collision == "boxes", self.device))
+        key = (gripper.collision, tuple((hash(p), len(p.faces)) for p in pieces))
+        return _remember(_HANDS, key, lambda: _Hand(pieces, gripper.collision == "boxes", key))
 
-    def _scene_struct(self):
-        """The meshes' trees (one per distinct mesh object) and ``(M,)`` inverse poses, built once."""
+    def _scene_arrays(self) -> dict[str, np.ndarray]:
+        """The kernel's scene input as NumPy arrays (:mod:`labels.hand_status`): the meshes' trees (one per
+        distinct mesh object), ``(M, 4, 4)`` inverse poses, world bounds and body widths; built once."""
         if self._scene is None:
-            from labels.warp_init import init_warp
-
-            wp = init_warp()
             distinct, index = distinct_meshes(self._meshes)
-            trees = _trees(distinct, self.device)
-            trees.root = wp.array(trees.root.numpy()[index], dtype=wp.int32, device=self.device)
+            a = _tree_arrays(distinct)
+            a["tree_root"] = a["tree_root"][index]
             # world-frame bounds of each posed mesh (from its vertices; zeros for a mesh without faces)
             lo, hi = np.zeros((len(self), 3)), np.zeros((len(self), 3))
             for k, (mesh, pose) in enumerate(zip(self._meshes, self.poses)):
@@ -502,13 +504,9 @@ class MeshCollider:
                     v = np.asarray(mesh.vertices, dtype=np.float64) @ pose[:3, :3].T + pose[:3, 3]
                     lo[k], hi[k] = v.min(axis=0), v.max(axis=0)
             widths = {id(mesh): _cached_body_width(mesh) for mesh in distinct}
-            self._scene = (
-                trees,
-                wp.array(np.linalg.inv(self.poses), dtype=wp.mat44d, device=self.device),
-                wp.array(lo, dtype=wp.vec3d, device=self.device),
-                wp.array(hi, dtype=wp.vec3d, device=self.device),
-                wp.array(np.array([widths[id(m)] for m in self._meshes]), dtype=wp.float64, device=self.device),
-            )
+            a.update(T_mesh_world=np.linalg.inv(self.poses), world_lo=lo, world_hi=hi,
+                     body_width=np.array([widths[id(m)] for m in self._meshes], dtype=np.float64))
+            self._scene = a
         return self._scene
 
     def _collide(self, hand: _Hand, T_world_gripper, exclude, *, stop_at_first: bool) -> np.ndarray:
@@ -540,49 +538,18 @@ class MeshCollider:
         return hit
 
     def _status(self, hand: _Hand, T_world_gripper: np.ndarray, exclude: np.ndarray, stop_at_first: bool) -> np.ndarray:
-        """``(N, P, M)`` int8 from the kernel: SEPARATED / OVERLAP / UNDECIDED per (grasp, piece, mesh)."""
-        from labels import _hand_kernels as k
-        from labels.warp_init import init_warp
+        """``(N, P, M)`` int8 from the kernel: SEPARATED / OVERLAP / UNDECIDED per (grasp, piece, mesh), from
+        ``status_by`` where it answers, else from a launch here."""
+        if self.status_by is not None:
+            got = self.status_by.status(hand.key, hand.arrays, self._token, self._scene_arrays(), T_world_gripper,
+                                        exclude, eps=EPS, stop_at_first=stop_at_first)
+            if got is not None:
+                return got
+        from labels.hand_status import launch_status, scene_struct
 
-        n = len(T_world_gripper)
-        wp = init_warp()
-        scene, T_mesh_world, world_lo, world_hi, body_width = self._scene_struct()
-        dev = self.device
-
-        T_all = wp.array(T_world_gripper, dtype=wp.mat44d, device=dev)
-        ex_all = wp.array(exclude.astype(np.int32), dtype=wp.int32, device=dev)
-        out = wp.zeros((n, len(hand.pieces), len(self)), dtype=wp.int8, device=dev)
-
-        def launch(chunk: slice) -> None:
-            wp.launch(
-                k.hand_vs_meshes,
-                dim=chunk.stop - chunk.start,
-                inputs=[
-                    T_all[chunk],
-                    ex_all[chunk],
-                    hand.struct,
-                    scene,
-                    T_mesh_world,
-                    world_lo,
-                    world_hi,
-                    body_width,
-                    hand.sphere,
-                    wp.float64(EPS),
-                    int(stop_at_first),
-                    out[chunk],
-                ],
-                device=dev,
-            )
-
-        # a CPU launch runs on one core and releases the GIL: the grasps go to the cores in chunks of
-        # about 1000, taken as each core is free (grasps differ in cost, neighbours alike)
-        workers = min(self.threads, max(1, n // 1024)) if wp.get_device(dev).is_cpu else 1
-        if workers > 1:
-            wp.load_module(k, device=dev)  # compiled once, before the threads
-            bounds = np.linspace(0, n, max(workers, n // 1024) + 1).astype(int)
-            with ThreadPoolExecutor(workers) as pool:
-                list(pool.map(launch, [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:])]))
-        else:
-            launch(slice(0, n))
-        status = out.numpy()
-        return status
+        if self._scene_structs.get(self.device) is None:
+            self._scene_structs[self.device] = scene_struct(self._scene_arrays(), self.device)
+        return launch_status(
+            hand.struct(self.device), hand.arrays["sphere"], len(hand.pieces), self._scene_structs[self.device],
+            T_world_gripper, exclude, eps=EPS, stop_at_first=stop_at_first, device=self.device, threads=self.threads,
+        )

@@ -7,7 +7,6 @@ from collections.abc import Sequence
 import numpy as np
 
 from labels.collide import MeshCollider
-from labels.cull_worker import WorkerCollider
 from labels.gripper import Gripper
 
 __all__ = ["collision_free_grasps"]
@@ -15,7 +14,7 @@ __all__ = ["collision_free_grasps"]
 
 def collision_free_grasps(
     gripper: Gripper,
-    collider: MeshCollider | WorkerCollider,
+    collider: MeshCollider,
     T_world_grasps: Sequence[np.ndarray],
     owners: Sequence[int],
 ) -> list[np.ndarray]:
@@ -28,7 +27,7 @@ def collision_free_grasps(
 
     Args:
         gripper: the gripper, checked fully open (the pre-grasp) with its collision model.
-        collider: the scene's meshes, world frame (supports included); or their stand-in in a culling
+        collider: the scene's meshes, world frame (supports included); its kernel may run in a culling
             worker (:meth:`labels.cull_worker.CullWorker.collider`).
         T_world_grasps: per object, ``(N_k, 4, 4)`` world-frame grasps.
         owners: per object, its mesh index in ``collider`` (its own mesh is ignored).

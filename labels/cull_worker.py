@@ -1,22 +1,23 @@
 """Hand collision tests in a helper process started ahead of time, so that Warp's start-up overlaps other work.
 
-Culling a scene's grasps tests the hand against the scene's meshes with Warp, and importing Warp and its
-kernels takes a quarter to half a second, which make-scene would otherwise wait for at its end.
-:class:`CullWorker` forks a process that imports Warp, loads the culling kernels and builds the hand's tables
-while the caller loads and places objects; :meth:`CullWorker.collider` then gives a stand-in for
-:class:`labels.collide.MeshCollider` whose ``in_collision`` runs there, with the same answers (the same code
-runs in the worker). Grasp sampling does not use it: it counts points in the closing volume with a Warp kernel
-of its own, so it imports Warp in the calling process anyway (measured: ``sample-grasps demo:box`` took
-1.9-2.0 s through a worker against 1.6-1.7 s without).
+Culling a scene's grasps tests the hand against the scene's meshes with a Warp kernel, and importing Warp and
+loading its kernels takes a quarter to half a second, which make-scene would otherwise wait for at its end.
+:class:`CullWorker` forks a process that imports Warp and loads the culling kernel while the caller imports
+trimesh and loads and places the objects. :meth:`CullWorker.collider` then gives a
+:class:`labels.collide.MeshCollider` whose kernel runs there: the caller prepares the hand's and the scene's
+arrays (with trimesh, :mod:`labels.hand_status`), the worker launches the kernel on them (it imports neither
+trimesh nor FCL) and sends back the kernel's answer; FCL's part, for the few tests the kernel leaves
+undecided, stays with the caller. The same code, so the same answers.
 
-make-scene forks it once its own imports are done, so that the worker inherits trimesh and the rest: forked
-before them, both processes imported trimesh, which on 2 quiet cores cost 0.45 s of CPU for no wall time
-(make-scene of Table + 10 Mugs, 5 runs each way: 1.07 s against 1.03 s in-process); forked after them, 1.09 s
-against 1.11 s, with 0.09 s more CPU. The gain is the part of Warp's start-up that the loading and placing
-hide; when the machine was busy (the same call taking 1.7-3.4 s), the early fork saved 0.1-0.45 s.
+make-scene forks it first thing, before importing trimesh (0.5-0.8 s on 2 cores), so that the worker is
+ready when the scene's grasps are culled. An earlier version forked it after those imports, because its
+worker built the hand's tables with trimesh itself; it was still starting when asked (it answered 0.21-0.25 s
+after the request). Grasp sampling does not use it: it counts points in the closing volume with a Warp kernel
+of its own, so it imports Warp in the calling process anyway (measured: ``sample-grasps demo:box`` took 1.9-2.0 s
+through a worker against 1.6-1.7 s without).
 
-Where the worker cannot help (no ``fork`` on this platform, the worker died, or it reported an error), the
-test runs in the calling process, which raises the error, if any, as it always did.
+Where the worker cannot answer (no ``fork`` on this platform, the worker died, or it reported an error), the
+kernel runs in the calling process, which raises the error, if any, as it always did.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["CullWorker", "WorkerCollider"]
+__all__ = ["CullWorker"]
 
 log = logging.getLogger(__name__)
 
@@ -38,46 +39,50 @@ log = logging.getLogger(__name__)
 ENV = "SCENEGEN_CULL_WORKER"
 
 
-def _serve(conn, parent: int, hand: str, device: str) -> None:
-    """The worker: warm up, then answer ``("collide", ...)`` requests until ``("quit",)`` or the pipe closes."""
+def _serve(conn, parent: int, device: str) -> None:
+    """The worker: import Warp and load the kernel, then answer ``("status", ...)`` requests until ``("quit",)``
+    or the pipe closes. It keeps the hands' and the last scene's structs under the keys they came with."""
     from labels.processes import watch_parent
 
     # stopped while it writes a cache entry, it removes the temporary file (labels.atomic) before it ends
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     watch_parent(parent)
     try:
-        import trimesh
-
         from labels import _hand_kernels
-        from labels.collide import MeshCollider
-        from labels.gripper import panda
+        from labels.hand_status import default_threads, hand_struct, launch_status, scene_struct
         from labels.warp_init import init_warp
 
-        wp = init_warp()
-        wp.load_module(_hand_kernels, device=device)
-        gripper = panda(hand)
-        MeshCollider([], np.zeros((0, 4, 4)), device=device)._hand_of(gripper, None)  # the hand's tables
+        init_warp().load_module(_hand_kernels, device=device)
     except Exception as e:  # reported with each request: the caller tests in its own process
         failure = f"{e.__class__.__name__}: {e}"
     else:
         failure = None
-    colliders: dict[int, object] = {}
+    hands: dict = {}
+    scenes: dict = {}
     while True:
         try:
             msg = conn.recv()
         except (EOFError, OSError):
             return
-        if msg[0] != "collide":
+        if msg[0] != "status":
             return
         if failure is not None:
             conn.send(("error", failure))
             continue
-        _, token, meshes, poses, transforms, exclude = msg
+        _, hand_key, hand_arrays, scene_key, scene_arrays, T, exclude, eps, stop_at_first = msg
         try:
-            if meshes is not None:  # a new set of meshes: its collider is kept for the requests that follow
-                distinct = [trimesh.Trimesh(v, f, process=False) for v, f in meshes[0]]
-                colliders = {token: MeshCollider([distinct[i] for i in meshes[1]], poses, device=device)}
-            conn.send(("ok", colliders[token].in_collision(gripper, transforms, exclude=exclude)))
+            if hand_arrays is not None:
+                hands[hand_key] = (hand_struct(hand_arrays, device), hand_arrays["sphere"], len(hand_arrays["centre"]))
+            if scene_arrays is not None:  # a new scene: the requests that follow are about it
+                scenes = {scene_key: (scene_struct(scene_arrays, device), len(scene_arrays["world_lo"]))}
+            hand, sphere, pieces = hands[hand_key]
+            scene, meshes = scenes[scene_key]
+            if len(T) == 0:
+                status = np.zeros((0, pieces, meshes), dtype=np.int8)
+            else:
+                status = launch_status(hand, sphere, pieces, scene, T, exclude, eps=eps, stop_at_first=stop_at_first,
+                                       device=device, threads=default_threads())
+            conn.send(("ok", status))
         except Exception as e:
             conn.send(("error", f"{e.__class__.__name__}: {e}"))
 
@@ -86,25 +91,25 @@ class CullWorker:
     """A helper process for one scene's culling, started now, used later.
 
     Args:
-        hand: the Panda's collision model, ``"mesh"`` or ``"boxes"`` (as :func:`labels.gripper.panda`).
         device: the Warp device the worker culls on.
 
     Use as a context manager or call :meth:`close`. Set the environment variable ``SCENEGEN_CULL_WORKER=0``
     to start no worker (then every test runs in the calling process).
     """
 
-    def __init__(self, hand: str = "mesh", *, device: str = "cpu") -> None:
-        self.hand = hand
-        #: the gripper's ``hand_model`` this worker culls for
-        self.hand_model = f"panda/{hand}"
+    def __init__(self, *, device: str = "cpu") -> None:
+        self.device = device
+        #: requests the worker answered (the rest ran in the calling process)
+        self.answered = 0
         self._conn = None
         self._proc = None
+        self._sent: set = set()
         if os.environ.get(ENV, "1") == "0" or "fork" not in multiprocessing.get_all_start_methods():
             return
         try:
             ctx = multiprocessing.get_context("fork")
             self._conn, child = ctx.Pipe()
-            self._proc = ctx.Process(target=_serve, args=(child, os.getpid(), hand, device), daemon=True, name="scenegen-cull")
+            self._proc = ctx.Process(target=_serve, args=(child, os.getpid(), device), daemon=True, name="scenegen-cull")
             self._proc.start()
             child.close()
         except OSError as e:  # no process to be had: cull in this one
@@ -117,17 +122,22 @@ class CullWorker:
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def collider(self, meshes: Sequence, poses: np.ndarray) -> WorkerCollider:
-        """A stand-in for ``MeshCollider(meshes, poses)`` whose tests run in this worker."""
-        return WorkerCollider(self, meshes, poses)
+    def collider(self, meshes: Sequence, poses: np.ndarray, **kwargs):
+        """``MeshCollider(meshes, poses, **kwargs)`` whose kernel runs in this worker."""
+        from labels.collide import MeshCollider
 
-    def _in_collision(self, token: int, meshes, poses: np.ndarray, T: np.ndarray, exclude) -> np.ndarray | None:
-        """The worker's ``(N,)`` answer, or None where it cannot give one. ``meshes`` (the distinct meshes'
-        arrays and each mesh's index among them) go with a set's first request only."""
+        return MeshCollider(meshes, poses, device=self.device, status_by=self, **kwargs)
+
+    def status(self, hand_key, hand_arrays: dict, scene_key, scene_arrays: dict, T: np.ndarray, exclude: np.ndarray,
+               *, eps: float, stop_at_first: bool) -> np.ndarray | None:
+        """The kernel's ``(N, P, M)`` answer (:func:`labels.hand_status.launch_status`) computed in the worker,
+        or None where it cannot give one. A hand's and a scene's arrays go with their first request only."""
         if self._conn is None:
             return None
+        sent_hand, sent_scene = ("hand", hand_key) in self._sent, ("scene", scene_key) in self._sent
         try:
-            self._conn.send(("collide", token, meshes, poses, T, exclude))
+            self._conn.send(("status", hand_key, None if sent_hand else hand_arrays, scene_key,
+                             None if sent_scene else scene_arrays, T, exclude, eps, stop_at_first))
             kind, value = self._conn.recv()
         except (EOFError, OSError) as e:
             log.debug("culling worker lost (%s): testing here", e)
@@ -135,7 +145,12 @@ class CullWorker:
             return None
         if kind != "ok":
             log.debug("culling worker failed (%s): testing here", value)
+            self._sent.discard(("hand", hand_key))
+            self._sent.discard(("scene", scene_key))
             return None
+        self._sent |= {("hand", hand_key), ("scene", scene_key)}
+        self._sent = {k for k in self._sent if k[0] == "hand" or k == ("scene", scene_key)}  # the worker keeps one scene
+        self.answered += 1
         return value
 
     def close(self) -> None:
@@ -157,49 +172,3 @@ class CullWorker:
             if proc.is_alive():  # SIGTERM waits for the interpreter; a worker inside a long C call is killed
                 proc.kill()
                 proc.join()
-
-
-class WorkerCollider:
-    """``MeshCollider(meshes, poses)`` for :meth:`in_collision`, computed in a :class:`CullWorker`: the same
-    answers. Where the worker cannot answer (gone, failed, another hand model, a partly closed hand), the
-    test runs here, on a :class:`labels.collide.MeshCollider` built on first need, which raises what it raises.
-
-    Args:
-        worker: the worker.
-        meshes: M meshes (trimesh), each in its own frame; the same object given twice is sent once.
-        poses: ``(M, 4, 4)`` their poses ``T_world_mesh``.
-    """
-
-    _tokens = 0
-
-    def __init__(self, worker: CullWorker, meshes: Sequence, poses: np.ndarray) -> None:
-        self.worker = worker
-        self.meshes = list(meshes)
-        self.poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
-        WorkerCollider._tokens += 1
-        self._token = WorkerCollider._tokens
-        self._sent = False
-        self._here = None
-
-    def __len__(self) -> int:
-        return len(self.meshes)
-
-    def in_collision(self, gripper, T_world_gripper: np.ndarray, *, exclude: np.ndarray | None = None, opening: float | None = None) -> np.ndarray:
-        """``(N,)`` bool, as :meth:`labels.collide.MeshCollider.in_collision`."""
-        if opening is None and gripper.hand_model == self.worker.hand_model:
-            meshes = None
-            if not self._sent:
-                from labels.collide import distinct_meshes
-
-                distinct, index = distinct_meshes(self.meshes)
-                meshes = ([(np.asarray(m.vertices), np.asarray(m.faces)) for m in distinct], index)
-            T = np.asarray(T_world_gripper, dtype=np.float64)
-            hit = self.worker._in_collision(self._token, meshes, self.poses, T, exclude)
-            if hit is not None:
-                self._sent = True
-                return hit
-        if self._here is None:
-            from labels.collide import MeshCollider
-
-            self._here = MeshCollider(self.meshes, self.poses)
-        return self._here.in_collision(gripper, T_world_gripper, exclude=exclude, opening=opening)

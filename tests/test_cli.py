@@ -32,16 +32,16 @@ import labels.cull_worker as w
 import scenegen.app.cli as cli
 
 answers = []
-test = w.WorkerCollider.in_collision
+status = w.CullWorker.status
 
 
 def recorded(self, *args, **kwargs):
-    out = test(self, *args, **kwargs)
-    answers.append(self._here is None)  # True: the worker answered, nothing was built here
+    out = status(self, *args, **kwargs)
+    answers.append(out is not None)  # True: the worker answered, the kernel did not run here
     return out
 
 
-w.WorkerCollider.in_collision = recorded
+w.CullWorker.status = recorded
 assert cli.main(["make-scene", "--grasps", "50", "--out", sys.argv[1]]) == 0
 assert answers == [True], answers
 """

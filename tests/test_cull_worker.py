@@ -1,5 +1,5 @@
-"""The culling worker (labels/cull_worker.py): a forked process that tests the hand as this one does, and the
-fall-back to this process where it cannot."""
+"""The culling worker (labels/cull_worker.py): a forked process that runs the hand's kernel as this one does, and
+the fall-back to this process where it cannot."""
 
 import time
 
@@ -32,21 +32,23 @@ def scene_and_grasps():
     return scene, meshes, poses, grasps, owners
 
 
-@pytest.mark.parametrize("hand", ["mesh", "boxes"])
-def test_the_worker_answers_as_culling_here(scene_and_grasps, hand):
+def test_the_worker_answers_as_culling_here(scene_and_grasps):
     _, meshes, poses, grasps, owners = scene_and_grasps
-    here = collision_free_grasps(panda(hand), MeshCollider(meshes, poses), grasps, owners)
-    with CullWorker(hand) as worker:
-        remote = worker.collider(meshes, poses)
-        got = collision_free_grasps(panda(hand), remote, grasps, owners)
-        assert remote._here is None  # answered by the worker
-        # the meshes went with the first request only; a second one reuses the worker's collider
-        again = collision_free_grasps(panda(hand), remote, grasps[:1], owners[:1])
-    for a, b in zip(got, here):
-        np.testing.assert_array_equal(a, b)
-    np.testing.assert_array_equal(again[0], here[0])
-    free = np.concatenate(here)
-    assert 0.05 < free.mean() < 0.95  # both answers occur
+    with CullWorker() as worker:
+        for hand in ("mesh", "boxes"):  # one worker serves either hand model: the hand's arrays come with the request
+            here = collision_free_grasps(panda(hand), MeshCollider(meshes, poses), grasps, owners)
+            remote = worker.collider(meshes, poses)
+            answered = worker.answered
+            got = collision_free_grasps(panda(hand), remote, grasps, owners)
+            assert worker.answered == answered + 1  # the worker answered
+            # the arrays went with the first request only; a second one reuses the worker's structs
+            again = collision_free_grasps(panda(hand), remote, grasps[:1], owners[:1])
+            assert worker.answered == answered + 2
+            for a, b in zip(got, here):
+                np.testing.assert_array_equal(a, b)
+            np.testing.assert_array_equal(again[0], here[0])
+            free = np.concatenate(here)
+            assert 0.05 < free.mean() < 0.95  # both answers occur
 
 
 def test_scene_grasps_are_the_same_with_and_without_a_worker(scene_and_grasps):
@@ -58,12 +60,11 @@ def test_scene_grasps_are_the_same_with_and_without_a_worker(scene_and_grasps):
         add_scene_grasps(scene)
         here = [o.grasps.collision_free.copy() for o in scene.placed]
         assert 0 < np.concatenate(here).mean() < 1
-        for hand in ("mesh", "boxes"):  # a worker for another hand model is not used: the test runs here
-            with CullWorker(hand) as worker:
-                add_scene_grasps(scene, worker=worker)
-            assert worker.hand_model == f"panda/{hand}"
-            for o, h in zip(scene.placed, here):
-                np.testing.assert_array_equal(o.grasps.collision_free, h)
+        with CullWorker() as worker:
+            add_scene_grasps(scene, worker=worker)
+            assert worker.answered == 1
+        for o, h in zip(scene.placed, here):
+            np.testing.assert_array_equal(o.grasps.collision_free, h)
     finally:
         for o in scene.placed:
             o.asset.grasps = None
@@ -77,7 +78,7 @@ def test_a_dead_closed_or_switched_off_worker_leaves_the_test_here(scene_and_gra
     worker._proc.join()
     remote = worker.collider(meshes, poses)
     got = collision_free_grasps(panda(), remote, grasps, owners)
-    assert remote._here is not None and worker._proc is None  # tested here; the lost worker is let go
+    assert worker.answered == 0 and worker._proc is None  # tested here; the lost worker is let go
     worker.close()
     monkeypatch.setenv(ENV, "0")
     with CullWorker() as off:
@@ -88,18 +89,33 @@ def test_a_dead_closed_or_switched_off_worker_leaves_the_test_here(scene_and_gra
         np.testing.assert_array_equal(b, c)
 
 
-def test_an_error_in_the_worker_is_raised_here(scene_and_grasps):
-    """Bad input fails in the worker; the test then runs here and raises the error as it always did, and the
-    worker goes on serving."""
+def test_bad_input_and_an_error_in_the_worker(scene_and_grasps):
+    """Bad grasps raise here as they always did; a request the worker fails on runs here instead, with the same
+    answers, and the worker goes on serving (the arrays it lost go again with the next request)."""
     _, meshes, poses, grasps, owners = scene_and_grasps
     bad = [g.copy() for g in grasps]
     bad[0][3, 0, 3] = np.nan
+    here = collision_free_grasps(panda(), MeshCollider(meshes, poses), grasps, owners)
     with CullWorker() as worker:
         with pytest.raises(ValueError, match="not finite"):
             collision_free_grasps(panda(), worker.collider(meshes, poses), bad, owners)
+        status = worker.status
+
+        def broken(hand_key, hand_arrays, *args, **kwargs):  # the worker gets a hand without its grid
+            if hand_arrays is not None:
+                hand_arrays = {k: v for k, v in hand_arrays.items() if k != "grid"}
+            return status(hand_key, hand_arrays, *args, **kwargs)
+
+        worker.status = broken
+        got = collision_free_grasps(panda(), worker.collider(meshes, poses), grasps, owners)
+        assert worker.answered == 0  # it failed: tested here
+        del worker.status
         remote = worker.collider(meshes, poses)
-        collision_free_grasps(panda(), remote, grasps, owners)
-        assert remote._here is None
+        again = collision_free_grasps(panda(), remote, grasps, owners)
+        assert worker.answered == 1
+    for a, b, c in zip(got, again, here):
+        np.testing.assert_array_equal(a, c)
+        np.testing.assert_array_equal(b, c)
 
 
 def test_a_worker_closed_while_it_starts_ends_at_once():
@@ -110,3 +126,40 @@ def test_a_worker_closed_while_it_starts_ends_at_once():
     worker.close()
     assert not proc.is_alive()  # close() waits until it has ended
     assert time.perf_counter() - t0 < 3.0  # 0.05 s for it to end, then stopped: not its whole start-up
+
+
+NO_TRIMESH_IN_THE_WORKER = """
+import sys
+
+sys.modules["trimesh"] = None  # importing trimesh or FCL fails while the worker is forked
+sys.modules["fcl"] = None
+from labels.cull_worker import CullWorker
+
+worker = CullWorker()
+del sys.modules["trimesh"], sys.modules["fcl"]
+import numpy as np
+from labels import MeshCollider, collision_free_grasps, panda
+from scenegen import demo_asset, demo_table, make_scene
+
+scene = make_scene(demo_table(), [demo_asset("mug"), demo_asset("box")], rng=np.random.default_rng(0), seed=0)
+meshes = [o.asset.work_mesh for o in scene.objects]
+poses = np.array([o.T_world_object for o in scene.objects])
+o = scene.placed[0]
+T = np.tile(np.eye(4), (200, 1, 1))
+T[:, :3, 3] = o.T_world_object[:3, 3] + np.random.default_rng(1).normal(0, 0.05, (200, 3))
+owner = [scene.objects.index(o)]
+got = collision_free_grasps(panda(), worker.collider(meshes, poses), [T], owner)
+assert worker.answered == 1, "the worker needed trimesh or FCL"
+np.testing.assert_array_equal(got[0], collision_free_grasps(panda(), MeshCollider(meshes, poses), [T], owner)[0])
+worker.close()
+"""
+
+
+def test_the_worker_needs_neither_trimesh_nor_fcl():
+    """make-scene forks its worker before importing trimesh: the worker must run the kernel on NumPy and Warp
+    alone (a worker that imported trimesh would fail here, and the test would run in the caller)."""
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-c", NO_TRIMESH_IN_THE_WORKER], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr

@@ -269,16 +269,13 @@ def _check_output(flag: str, path: str | None, *, folder: bool = False) -> None:
 
 
 def _make_scene(args) -> int:
-    import scenegen.app.pipeline  # noqa: F401  trimesh and the rest, before the worker is forked (it inherits them)
-    import scenegen.scene_io  # noqa: F401
-
     if args.no_grasps:
         return _make_scene_with(args, None)
     from labels.cull_worker import CullWorker
 
-    # forked once this process has imported trimesh and the rest (the worker inherits them): it imports Warp
-    # and builds the hand's tables while this process loads and places the objects
-    with CullWorker(args.hand) as worker:
+    # forked first, before this process imports trimesh and the rest: the worker imports Warp and loads the
+    # culling kernel (it needs neither trimesh nor FCL) while this process imports, loads and places the objects
+    with CullWorker() as worker:
         return _make_scene_with(args, worker)
 
 
