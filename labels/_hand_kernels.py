@@ -30,11 +30,9 @@ from __future__ import annotations
 
 import warp as wp
 
-wp.set_module_options({"enable_backward": False})  # no gradients needed: compiles faster
+from labels.hand_status import OVERLAP, SEPARATED, UNDECIDED  # noqa: F401  the kernel's answers, one definition
 
-SEPARATED = 0
-OVERLAP = 1
-UNDECIDED = 2
+wp.set_module_options({"enable_backward": False})  # no gradients needed: compiles faster
 
 
 @wp.struct

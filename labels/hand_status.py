@@ -19,7 +19,13 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-__all__ = ["default_threads", "hand_struct", "launch_status", "scene_struct"]
+__all__ = ["OVERLAP", "SEPARATED", "UNDECIDED", "default_threads", "hand_struct", "launch_status", "scene_struct"]
+
+#: The kernel's answer per (grasp, hand piece, mesh): apart by more than ``eps`` on some axis, overlapping by
+#: more than ``eps`` on every axis, or within ``eps`` of touching (FCL decides).
+SEPARATED = 0
+OVERLAP = 1
+UNDECIDED = 2
 
 _HAND_FIELDS = {  # HandPieces field -> Warp dtype name
     "solid": "int32", "centre": "vec3d", "half": "vec3d", "plane_first": "int32", "plane_count": "int32",

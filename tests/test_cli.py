@@ -44,12 +44,16 @@ def recorded(self, *args, **kwargs):
 w.CullWorker.status = recorded
 assert cli.main(["make-scene", "--grasps", "50", "--out", sys.argv[1]]) == 0
 assert answers == [True], answers
+assert "warp" not in sys.modules, "make-scene imported Warp itself"
 """
 
 
 def test_make_scene_culls_in_its_worker(tmp_path):
     """make-scene hands its culling to the worker it forks, and the worker answers (a fall-back to culling
-    in-process would write the same file, so this is checked on its own)."""
+    in-process would write the same file, so this is checked on its own); with the objects' grasps in the cache,
+    the command itself never imports Warp."""
+    r = run("make-scene", "--grasps", "50", "--out", str(tmp_path / "warm.h5"))  # samples the grasps, or finds them cached
+    assert r.returncode == 0, r.stderr
     r = subprocess.run([sys.executable, "-c", CULLED_BY_WORKER, str(tmp_path / "a.h5")], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
 
