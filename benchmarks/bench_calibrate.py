@@ -64,7 +64,8 @@ def grasp_files(sources: list[str | Path]) -> list[Path]:
 
 #: ShakeConfig fields added after the cache's key was defined: left out of the key while at their defaults, so
 #: outcomes cached before they existed stay valid.
-_LATER_FIELDS = {"rotation_pivot": None, "shake_axis": "approach", "gravity": 0.0, "torsion_length": None}
+_LATER_FIELDS = {"rotation_pivot": None, "shake_axis": "approach", "gravity": 0.0, "torsion_length": None, "contact_normal": "hand",
+                 "object_normal_max_tilt": float(np.pi / 3)}
 
 
 def _cache_fields(config: ShakeConfig) -> dict:

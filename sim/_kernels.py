@@ -135,8 +135,9 @@ class Body:
 class Contact:
     """Contact model: normal stiffness (N/m) and damping (N s/m) of one point's patch, the friction
     spring's, the touch distance (m), the finger margin (m) and edge radius (m), the distance beyond which
-    a point is skipped (m), and the torsion length (m; < 0: off): a finger's friction torque about its pad's
-    normal is capped at ``mu * normal force * torsion``."""
+    a point is skipped (m), the torsion length (m; < 0: off): a finger's friction torque about its pad's
+    normal is capped at ``mu * normal force * torsion``, and the cosine above which a point's force follows the
+    object's surface normal rather than the box face's (< -1: never)."""
 
     k_point: float
     c_point: float
@@ -147,6 +148,7 @@ class Contact:
     edge_radius: float
     skip: float
     torsion: float
+    object_normal: float
 
 
 @wp.struct
@@ -179,6 +181,7 @@ class Cloud:
     each environment's body radius (E,) (m)."""
 
     points: wp.array(dtype=wp.vec3)
+    normals: wp.array(dtype=wp.vec3)
     env_points: wp.array2d(dtype=int)
     env_counts: wp.array(dtype=int)
     env_share: wp.array(dtype=float)
@@ -337,7 +340,8 @@ def contact_forces(
         j = i
         if full == 0:
             j = state.near[e, i]
-        bj = cloud.points[cloud.env_points[e, j]]
+        pj = cloud.env_points[e, j]
+        bj = cloud.points[pj]
         ph = to_hand * bj + to_hand_origin  # point in the hand frame
         if full != 0 and _near_any(ph, hand.palm_lo, hand.palm_hi, r_lo, r_hi, l_lo, l_hi, grow):
             state.near[e, listed] = j
@@ -379,6 +383,10 @@ def contact_forces(
             r = rot * bj  # world offset from the centre of mass: only a point in contact needs it
             p = xe + r
             n = wp.quat_rotate(hq, nh)
+            if contact.object_normal > -1.5:  # the object's surface normal where it is near the box face's
+                no = -(rot * cloud.normals[pj])  # into the object, world frame
+                if wp.dot(no, n) > contact.object_normal:
+                    n = no
             v_box = hv + wp.cross(hw, p) + wp.quat_rotate(hq, wp.vec3(fvel, 0.0, 0.0))
             v_rel = ve + wp.cross(we, r) - v_box
             vn = wp.dot(v_rel, n)

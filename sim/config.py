@@ -108,6 +108,17 @@ class ShakeConfig:
             centre of pressure) is capped at ``mu * normal force * torsion_length`` (m), as a solver with
             point contacts and a torsional friction coefficient carries it; None (default): the patch's points
             carry it, each with its own Coulomb friction.
+        contact_normal: the direction of each surface point's normal force. ``"object"`` (default since
+            2026-12-20): minus the object's surface normal at the point (its mesh face's), where that lies within
+            ``object_normal_max_tilt`` of the outward normal of the hand box's nearest face, else that face's
+            normal: as a contact between a shape and a triangle mesh that takes the triangle's normal, so a
+            pad pressing on a curved or faceted surface away from where it is parallel to the pad pushes the
+            object sideways, out of the grasp. ``"hand"`` (the default until then): always the box face's
+            normal (a flat pad pushes along its own normal). Against FleX (check half, 200 grasps per file,
+            the vote): 0.765 against 0.737 (``docs/sim.md``, "Contact normals").
+        object_normal_max_tilt: with ``contact_normal="object"``, the largest angle between the object's
+            surface normal and the box face's normal at which the object's is used (rad; default 60 degrees):
+            a face turned further (a rim's top, a blade's edge) is pushed along the box face's normal.
     """
 
     dt: float = 1e-3
@@ -147,16 +158,22 @@ class ShakeConfig:
     shake_axis: Literal["approach", "object_z"] = "approach"
     gravity: float = 0.0
     torsion_length: float | None = None
+    contact_normal: Literal["hand", "object"] = "object"
+    object_normal_max_tilt: float = float(np.pi / 3)
 
     def __post_init__(self) -> None:
         if self.squeeze not in ("until_grip", "motor"):
             raise ValueError(f"ShakeConfig.squeeze must be 'until_grip' or 'motor', got {self.squeeze!r}")
         if self.shake_axis not in ("approach", "object_z"):
             raise ValueError(f"ShakeConfig.shake_axis must be 'approach' or 'object_z', got {self.shake_axis!r}")
+        if self.contact_normal not in ("hand", "object"):
+            raise ValueError(f"ShakeConfig.contact_normal must be 'hand' or 'object', got {self.contact_normal!r}")
+        if not (0 < self.object_normal_max_tilt < np.pi / 2):
+            raise ValueError(f"ShakeConfig.object_normal_max_tilt must be in (0, pi/2) rad, got {self.object_normal_max_tilt}")
         if self.success_test not in ("touch", "opening"):
             raise ValueError(f"ShakeConfig.success_test must be 'touch' or 'opening', got {self.success_test!r}")
         for k, v in asdict(self).items():
-            if k in ("seed", "finger_tip_inset", "finger_margin", "finger_edge_radius", "squeeze", "success_test", "rotation_pivot", "shake_axis", "gravity", "torsion_length") or (
+            if k in ("seed", "finger_tip_inset", "finger_margin", "finger_edge_radius", "squeeze", "success_test", "rotation_pivot", "shake_axis", "gravity", "torsion_length", "contact_normal") or (
                 k in ("grip_force", "contact_friction", "torsion_length") and v is None
             ):
                 continue

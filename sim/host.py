@@ -196,6 +196,8 @@ def _hand_body_contact(obj: _Object, config: ShakeConfig, gripper: Gripper, k_po
     contact.touch, contact.margin = float(config.touch_distance), float(config.finger_margin)
     contact.edge_radius, contact.skip = float(config.finger_edge_radius), float(config.skip_distance)
     contact.torsion = -1.0 if config.torsion_length is None else float(config.torsion_length)
+    # the cosine above which the object's normal is used; -2 (never): the box face's
+    contact.object_normal = float(np.cos(config.object_normal_max_tilt)) if config.contact_normal == "object" else -2.0
     return hand, body, contact
 
 
@@ -209,7 +211,7 @@ def _build(obj: _Object, T_object_gripper: np.ndarray, config: ShakeConfig, grip
 
     n = len(T_object_gripper)
     mesh = trimesh.Trimesh(obj.vertices, obj.faces, process=False)
-    pts, _ = sample_surface(mesh, config.cloud_points, np.random.default_rng(config.seed))
+    pts, faces = sample_surface(mesh, config.cloud_points, np.random.default_rng(config.seed))
     T_g_o = np.linalg.inv(T_object_gripper)
     x0 = (T_g_o[:, :3, :3] @ obj.com + T_g_o[:, :3, 3]).astype(np.float32)
     q0 = Rotation.from_matrix(T_g_o[:, :3, :3]).as_quat().astype(np.float32)  # x, y, z, w
@@ -242,6 +244,7 @@ def _build(obj: _Object, T_object_gripper: np.ndarray, config: ShakeConfig, grip
     # environment scales them by the patch fraction its points stand for
     cloud = _kernels.Cloud()
     cloud.points, cloud.env_points, cloud.env_counts = points, env_points_wp, wp.array(env_counts, dtype=int)
+    cloud.normals = wp.array(np.asarray(mesh.face_normals, np.float32)[faces], dtype=wp.vec3)
     cloud.env_share = wp.array((area_per_point / config.contact_area).astype(np.float32), dtype=float)
     cloud.body_radius = radius
     state = _kernels.State()

@@ -339,3 +339,33 @@ def test_a_gripper_the_simulator_cannot_model_is_refused():
 
     with pytest.raises(ValueError, match="models one palm box, this gripper has 2"):
         shake(Obj, np.eye(4)[None], gripper=two_palms, workers=1)
+
+
+def test_a_squeezed_wedge_squirts_out_along_its_faces_normals():
+    """``contact_normal="object"`` (the default): each point is pushed along the object's own surface normal. A
+    wedge whose faces are tilted 20 degrees from the pads, squeezed at its wide end, slides towards its thin end
+    (out past the fingertips) while the fingers close, when friction cannot hold that tilt (mu 0.2 < tan 20
+    degrees), and stays where it is when it can (mu 1). Pushed along the pads' own normals (``"hand"``), nothing
+    pushes it sideways: it stays either way. A 70 degree tilt is beyond ``object_normal_max_tilt``: the pads'
+    normals, it stays."""
+    def wedge(tilt_deg: float) -> trimesh.Trimesh:
+        top, h = 0.025, 0.04  # half-width at the top (object z = +2 cm, towards the palm), height
+        bottom = max(top - h * np.tan(np.radians(tilt_deg)), 0.002)
+        h = min(h, (top - bottom) / np.tan(np.radians(tilt_deg)))
+        pts = [(sx * w, sy * 0.02, z) for w, z in ((top, 0.02), (bottom, 0.02 - h)) for sx in (-1, 1) for sy in (-1, 1)]
+        return trimesh.convex.convex_hull(np.array(pts))
+
+    still = dataclasses.replace(CFG, shake_amplitude=1e-9, rotation_amplitude=1e-9, shake_time=0.06)
+    hand = dataclasses.replace(still, contact_normal="hand")
+    T = _grasp(0.01)[None]  # the pads overlap the wedge's upper 2 cm
+    held = {}
+    for name, body, cfg in (
+        ("slick", Body(wedge(20), friction=0.2), still), ("rough", Body(wedge(20)), still),
+        ("slick, pads' normals", Body(wedge(20), friction=0.2), hand), ("steep", Body(wedge(70), friction=0.2), still),
+    ):
+        out = shake(body, T, config=cfg)
+        assert out["started_in_collision"].tolist() == [0] and out["non_finite"].sum() == 0
+        held[name] = (int(out["object_in_gripper"][0]), float(out["object_motion_during_closing_linear"][0]))
+    assert held["slick"][1] > 0.01, held  # squirted along the pads while closing (then caught narrower down)
+    for name in ("rough", "slick, pads' normals", "steep"):
+        assert held[name][0] == 1 and held[name][1] < 0.001, (name, held)
