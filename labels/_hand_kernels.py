@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from labels.hand_status import OVERLAP, SEPARATED, UNDECIDED  # noqa: F401  the kernel's answers, one definition
+from labels.hand_answers import OVERLAP, SEPARATED, UNDECIDED  # noqa: F401  the kernel's answers, one definition
 
 wp.set_module_options({"enable_backward": False})  # no gradients needed: compiles faster
 

@@ -510,7 +510,7 @@ class MeshCollider:
         return self._scene
 
     def _collide(self, hand: _Hand, T_world_gripper, exclude, *, stop_at_first: bool) -> np.ndarray:
-        from labels import hand_status as k  # the answers' values; Warp is imported only where the kernel runs here
+        from labels import hand_answers as k  # the answers' values; Warp is imported only where the kernel runs here
 
         T_world_gripper = np.ascontiguousarray(np.asarray(T_world_gripper, dtype=np.float64).reshape(-1, 4, 4))
         n = len(T_world_gripper)

@@ -19,13 +19,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-__all__ = ["OVERLAP", "SEPARATED", "UNDECIDED", "default_threads", "hand_struct", "launch_status", "scene_struct"]
-
-#: The kernel's answer per (grasp, hand piece, mesh): apart by more than ``eps`` on some axis, overlapping by
-#: more than ``eps`` on every axis, or within ``eps`` of touching (FCL decides).
-SEPARATED = 0
-OVERLAP = 1
-UNDECIDED = 2
+__all__ = ["default_threads", "hand_struct", "launch_status", "scene_struct"]
 
 _HAND_FIELDS = {  # HandPieces field -> Warp dtype name
     "solid": "int32", "centre": "vec3d", "half": "vec3d", "plane_first": "int32", "plane_count": "int32",
@@ -90,7 +84,7 @@ def launch_status(
     hand, sphere: np.ndarray, pieces: int, scene: tuple, T_world_gripper: np.ndarray, exclude: np.ndarray,
     *, eps: float, stop_at_first: bool, device: str, threads: int,
 ) -> np.ndarray:
-    """``(N, P, M)`` int8 SEPARATED / OVERLAP / UNDECIDED per (grasp, hand piece, mesh) from the kernel.
+    """``(N, P, M)`` int8 SEPARATED / OVERLAP / UNDECIDED (:mod:`labels.hand_answers`) per (grasp, hand piece, mesh) from the kernel.
 
     Args:
         hand: :func:`hand_struct`'s struct; ``sphere``: ``(4,)`` centre (gripper frame) and radius of a ball
