@@ -64,12 +64,14 @@ def grasp_files(sources: list[str | Path]) -> list[Path]:
 
 #: ShakeConfig fields added after the cache's key was defined: left out of the key while at their defaults, so
 #: outcomes cached before they existed stay valid.
-_LATER_FIELDS = {"rotation_pivot": None, "shake_axis": "approach", "gravity": 0.0, "torsion_length": None, "contact_normal": "hand",
-                 "object_normal_max_tilt": float(np.pi / 3)}
+_LATER_FIELDS = {"rotation_pivot": None, "shake_axis": "approach", "gravity": 0.0, "torsion_length": None, "contact_normal": "hand"}
 
 
 def _cache_fields(config: ShakeConfig) -> dict:
-    return {k: v for k, v in dataclasses.asdict(config).items() if not (k in _LATER_FIELDS and v == _LATER_FIELDS[k])}
+    fields = dataclasses.asdict(config)
+    if fields["contact_normal"] == "hand":  # the tilt has no effect then: keyed as before it existed
+        del fields["object_normal_max_tilt"]
+    return {k: v for k, v in fields.items() if not (k in _LATER_FIELDS and v == _LATER_FIELDS[k])}
 
 
 def label_file(path: Path, mesh_root: str | None, num: int, config: ShakeConfig, device: str = "cpu", cache: str | None = None) -> dict:
