@@ -167,6 +167,16 @@ class CalibrationModel:
         bad = [k for k in d.get("sim_inputs", ()) if k not in SIM_INPUTS]
         if bad:
             raise CalibrationError(f"{path}: unknown simulator inputs {bad}")
+        if d.get("sim_inputs"):
+            from sim.config import ShakeConfig
+
+            # the field came with the object's contact normals (2026-12-20); before it, the box faces' normals
+            fitted = (d.get("sim_config") or {}).get("contact_normal", "hand")
+            if fitted != ShakeConfig.contact_normal:
+                raise CalibrationError(
+                    f"{path}: fitted on the simulator's outcomes with contact_normal={fitted!r}; this scenegen simulates "
+                    f"with {ShakeConfig.contact_normal!r}, whose outcomes differ: fit it again with `scenegen calibrate --sim`"
+                )
         try:
             model = cls(
                 features=tuple(d["features"]),

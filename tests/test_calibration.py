@@ -118,6 +118,8 @@ def test_model_file_round_trips_and_refuses_damage(tmp_path):
         (json.dumps({**d, "format_version": 99}), "format version 99"),
         (json.dumps({**d, "features_version": 0}), "fit it again"),
         (json.dumps({**d, "booster": "garbage"}), "damaged"),
+        # fitted on the outcomes of the simulator before its contact normals changed (no contact_normal recorded)
+        (json.dumps({**d, "sim_inputs": ["success_fraction"], "sim_config": {"trials": 3}}), "contact_normal='hand'.*fit it again"),
     ]:
         bad.write_text(text)
         with pytest.raises(CalibrationError, match=words) as e:
