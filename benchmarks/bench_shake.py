@@ -140,7 +140,7 @@ def main() -> None:
     p.add_argument("--device", default="cpu")
     p.add_argument("--num", type=int, default=2000, help="grasps per file")
     p.add_argument("--workers", type=int, default=None)
-    p.add_argument("--trials", type=int, default=None, help="runs per grasp (default ShakeConfig.trials, 3); > 1 prints success_fraction vs FleX and a one-run comparison")
+    p.add_argument("--trials", type=int, default=None, help="runs per grasp (default ShakeConfig.trials, 1); > 1 prints success_fraction vs FleX and a one-run comparison")
     p.add_argument("--reference", type=int, default=200, help="grasps for the no-skipping reference run (0: none)")
     p.add_argument("--speed", action="store_true", help="speed only: the files need no FleX labels (e.g. `scenegen sample-grasps demo:mug --out F.h5`)")
     p.add_argument("--compare", type=int, default=256, help="with --speed on a device other than cpu: grasps also labelled on the CPU")

@@ -170,12 +170,15 @@ class CalibrationModel:
         if d.get("sim_inputs"):
             from sim.config import ShakeConfig
 
-            # the field came with the object's contact normals (2026-12-20); before it, the box faces' normals
-            fitted = (d.get("sim_config") or {}).get("contact_normal", "hand")
-            if fitted != ShakeConfig.contact_normal:
+            # the contact model the outcomes came from; contact_normal was first recorded on 2026-12-20 (before it,
+            # the box faces' normals)
+            fitted = {"contact_normal": "hand", **(d.get("sim_config") or {})}
+            changed = [f"{k}={fitted.get(k)!r} (now {getattr(ShakeConfig, k)!r})" for k in ("contact_normal", "squeeze", "grip_force")
+                       if fitted.get(k) != getattr(ShakeConfig, k)]
+            if changed:
                 raise CalibrationError(
-                    f"{path}: fitted on the simulator's outcomes with contact_normal={fitted!r}; this scenegen simulates "
-                    f"with {ShakeConfig.contact_normal!r}, whose outcomes differ: fit it again with `scenegen calibrate --sim`"
+                    f"{path}: fitted on the outcomes of a simulator with {', '.join(changed)}, whose outcomes differ "
+                    "from this scenegen's: fit it again with `scenegen calibrate --sim`"
                 )
         try:
             model = cls(

@@ -26,12 +26,14 @@ class ShakeConfig:
         settle_time: hold after closing, before the shake (s).
         shake_time: duration of each of the two shake phases (s).
         close_speed: finger speed of the velocity controller while closing (m/s, per finger).
-        grip_acceleration: with ``grip_force`` None (the default), a finger stops closing when its contact
-            force reaches ``mass * grip_acceleration`` (N per kg): the grip scales with the object's mass.
-        grip_force: if set, a finger stops at this force instead (N), the same for every object, as a real
+        grip_acceleration: with ``grip_force`` None, a finger's grip is ``mass * grip_acceleration`` (N per
+            kg): the grip scales with the object's mass (the default until 2026-12-20, with 30 m/s^2).
+        grip_force: the grip in newtons (default 1 N since 2026-12-20), the same for every object, as a real
             gripper's force limit (and FleX's Grasping demo, whose fingers are driven to a limit in newtons):
-            a heavy object's inertia then loads the grip more than a light one's. Calibrated against FleX
-            on 43 objects, this model agreed no better on the check half than the default (``docs/sim.md``).
+            a heavy object's inertia then loads the grip more than a light one's. With the drive kept on
+            (``squeeze="motor"``) and the object's contact normals it agrees with FleX better than the
+            mass-scaled grip, in one run better than that grip with a 3-run vote (``docs/sim.md``, "The
+            drive kept on at 1 N").
         max_grip_acceleration: with ``grip_force`` set, the cap of ``grip_force / mass`` (m/s^2): an object
             lighter than ``grip_force / max_grip_acceleration`` is squeezed with ``mass * max_grip_acceleration``.
             The contact's stiffness, and so the number of time steps, grows with the grip per kilogram; the cap
@@ -70,22 +72,25 @@ class ShakeConfig:
             (grown by ``touch_distance``) is skipped until the object has moved this far relative to the
             hand, when the points are scanned again (m).
         trials: runs per grasp: the grasp as given, and ``trials - 1`` copies moved by a small random rigid
-            motion in the gripper frame; ``success_fraction`` is the fraction held (about 1 grasp in 9 on
-            the ACRONYM Mug flips its label under a 10 micrometre shift, so one run is a noisy label).
+            motion in the gripper frame; ``success_fraction`` is the fraction held. Default 1 since 2026-12-20:
+            with the default drive a 3-run vote agrees with FleX no better than one run (``docs/sim.md``); with
+            the mass-scaled grip that stops (the default until then) one run flipped 1 grasp in 9 on the ACRONYM
+            Mug under a 10 micrometre shift, and 3 runs were the default.
         success_threshold: ``object_in_gripper`` is 1 when at least this fraction of the runs held the object
-            (and the grasp as given stayed finite): with the defaults, 2 of 3 (against FleX the same agreement
-            as 4 of 5 at 1.5 times the speed, ``docs/sim.md``). With ``trials = 1`` it is the single run's outcome.
+            (and the grasp as given stayed finite): with 3 runs, 2 of 3 (against FleX the same agreement as 4 of
+            5 at 1.5 times the speed, ``docs/sim.md``). With ``trials = 1`` it is the single run's outcome.
         trial_position_sigma: standard deviation of the perturbation's translation per axis (m).
         trial_rotation_sigma: standard deviation of the perturbation's rotation vector per axis (rad).
         cloud_points: surface points sampled on the object (area-weighted).
         points: at most this many of them per grasp: those near the fingers and palm at the start.
         reach: how far outside the finger region (gripper frame) points are kept (m).
         seed: seed of the surface point sampling.
-        squeeze: the finger drive after closing. ``"until_grip"`` (default): a finger stops where its
-            force first reaches the grip and holds there through the shake. ``"motor"``: FleX's Grasping
+        squeeze: the finger drive after closing. ``"motor"`` (default since 2026-12-20): FleX's Grasping
             scene: the velocity target stays on through lift and shake under the force limit, so a finger
             keeps pressing with the grip force and follows an object that moves (it never reopens either
-            way: FleX moves each finger joint's upper limit to its position, a ratchet).
+            way: FleX moves each finger joint's upper limit to its position, a ratchet). ``"until_grip"``
+            (the default until then): a finger stops where its force first reaches the grip and holds there
+            through the shake.
         success_test: ``"touch"`` (default, ACRONYM's paper: the object still touches both fingers) or
             ``"opening"`` (FleX's Grasping scene: the fingers are still held apart by more than
             ``success_min_opening``; meaningful with ``squeeze="motor"``, whose fingers close on an
@@ -127,7 +132,7 @@ class ShakeConfig:
     shake_time: float = 0.5
     close_speed: float = 0.2
     grip_acceleration: float = 30.0
-    grip_force: float | None = None
+    grip_force: float | None = 1.0
     max_grip_acceleration: float = 1000.0
     shake_amplitude: float = 0.03
     shake_frequency: float = 3.0
@@ -142,7 +147,7 @@ class ShakeConfig:
     finger_edge_radius: float = 0.002
     touch_distance: float = 0.001
     skip_distance: float = 0.005
-    trials: int = 3
+    trials: int = 1
     success_threshold: float = 0.66
     trial_position_sigma: float = 0.001
     trial_rotation_sigma: float = 0.01
@@ -150,7 +155,7 @@ class ShakeConfig:
     points: int = 768
     reach: float = 0.03
     seed: int = 0
-    squeeze: Literal["until_grip", "motor"] = "until_grip"
+    squeeze: Literal["until_grip", "motor"] = "motor"
     success_test: Literal["touch", "opening"] = "touch"
     success_min_opening: float = 0.001
     contact_friction: float | None = None

@@ -392,7 +392,7 @@ def shake(
     held = out["object_in_gripper"].reshape(k_trials, n)
     out = {k: v[:n] for k, v in out.items()}  # trial 0, the grasp as given: its motions and flags
     out["success_fraction"] = held.mean(axis=0)
-    # the label: held in at least success_threshold of the runs (2 of 3 by default), never a non-finite grasp
+    # the label: held in at least success_threshold of the runs (2 of 3 with 3 runs; one run by default), never a non-finite grasp
     need = int(np.ceil(config.success_threshold * k_trials - 1e-9))
     out["object_in_gripper"] = ((held.sum(axis=0) >= need) & (out["non_finite"] == 0)).astype(np.int64)
     return out

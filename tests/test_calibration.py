@@ -119,7 +119,10 @@ def test_model_file_round_trips_and_refuses_damage(tmp_path):
         (json.dumps({**d, "features_version": 0}), "fit it again"),
         (json.dumps({**d, "booster": "garbage"}), "damaged"),
         # fitted on the outcomes of the simulator before its contact normals changed (no contact_normal recorded)
-        (json.dumps({**d, "sim_inputs": ["success_fraction"], "sim_config": {"trials": 3}}), "contact_normal='hand'.*fit it again"),
+        (json.dumps({**d, "sim_inputs": ["success_fraction"], "sim_config": {"trials": 3, "squeeze": "motor", "grip_force": 1.0}}),
+         "contact_normal='hand'.*fit it again"),
+        (json.dumps({**d, "sim_inputs": ["success_fraction"],
+                     "sim_config": {"contact_normal": "object", "squeeze": "until_grip", "grip_force": None}}), "squeeze='until_grip'"),
     ]:
         bad.write_text(text)
         with pytest.raises(CalibrationError, match=words) as e:

@@ -178,7 +178,7 @@ def test_label_grasps_reports_agreement_with_flex(tmp_path, mug_h5):
     small = dataclasses.replace(gf, grasps=gf.grasps.subset(np.arange(0, 2000, 100)))  # 20 grasps
     path = tmp_path / "grasps" / "mug20.h5"
     write_grasp_file(path, small)
-    r = run("label-grasps", str(path), "--mesh-root", str(mug_h5.parents[1]), "--workers", "1")
+    r = run("label-grasps", str(path), "--mesh-root", str(mug_h5.parents[1]), "--workers", "1", "--trials", "3")
     assert r.returncode == 0, r.stderr
     assert "Warp CUDA warning" not in r.stderr  # Warp's native no-driver notice goes to the log, not the terminal
     q = read_grasp_file(path).grasps.qualities
@@ -187,7 +187,7 @@ def test_label_grasps_reports_agreement_with_flex(tmp_path, mug_h5):
     # real labels, not a constant: both classes, and most of FleX's successes found
     assert 0 < q["warp"]["object_in_gripper"].sum() < 20 and a.recall >= 0.6 and a.accuracy >= 0.6
     assert f"against 'flex' (success = positive) on {a.summary()}" in r.stdout
-    # by default each grasp runs 3 times; the stored label is the vote (held in at least 2 of 3)
+    # with --trials 3 each grasp runs 3 times; the stored label is the vote (held in at least 2 of 3)
     w = q["warp"]
     assert "over 3 runs" in r.stdout
     np.testing.assert_array_equal(w["object_in_gripper"], np.round(w["success_fraction"] * 3) >= 2)

@@ -340,7 +340,8 @@ def test_simulator_workers_end_when_label_grasps_is_killed(tmp_path):
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     # 200 grasps x 3 runs = 600: two batches of 512, two workers
-    _kill_and_expect_no_orphans([sys.executable, "-m", "scenegen.app.cli", "label-grasps", str(g), "--workers", "2", "--chunk", "200"])
+    _kill_and_expect_no_orphans([sys.executable, "-m", "scenegen.app.cli", "label-grasps", str(g), "--workers", "2", "--chunk", "200",
+                                 "--trials", "3"])
 
 
 def test_a_refused_contact_graspnet_export_leaves_nothing(reference, tmp_path):

@@ -9,7 +9,9 @@ import warp  # noqa: F401,E402  (required: a broken install fails here instead o
 from labels import panda  # noqa: E402
 from sim import ShakeConfig, shake  # noqa: E402
 
-CFG = ShakeConfig(cloud_points=6000, points=512, trials=1)  # single runs: the physics tests
+# the physics tests' reference: single runs, a mass-scaled grip that stops once reached (the defaults until
+# 2026-12-20; tests of the drive kept on and of grips in newtons say so)
+CFG = ShakeConfig(cloud_points=6000, points=512, trials=1, squeeze="until_grip", grip_force=None)
 
 
 @dataclasses.dataclass
@@ -125,8 +127,10 @@ def test_gravity_turns_a_bar_held_off_centre_only_without_torsional_friction():
 def test_contact_constants_follow_the_grip():
     """Stiffness sinks a patch of contact_area by contact_depth under the grip; with a grip in newtons, light
     objects are squeezed at most mass * max_grip_acceleration and integrated with shorter steps, never
-    longer than dt; the default (grip proportional to mass) gives 400 rad/s and 1 ms steps on every object."""
-    for c in (ShakeConfig(), ShakeConfig(grip_force=1.0)):
+    longer than dt; a grip proportional to mass (the default until 2026-12-20) gives 400 rad/s and 1 ms steps on
+    every object."""
+    assert ShakeConfig().grip_force == 1.0 and ShakeConfig().squeeze == "motor" and ShakeConfig().trials == 1
+    for c in (ShakeConfig(grip_force=None), ShakeConfig()):
         for mass in (1e-4, 1e-3, 0.0158, 0.5, 5.0):
             grip, k, damping, dt = c.contact(mass)
             expected = mass * c.grip_acceleration if c.grip_force is None else min(c.grip_force, mass * c.max_grip_acceleration)
