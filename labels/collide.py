@@ -550,6 +550,6 @@ class MeshCollider:
         if self._scene_structs.get(self.device) is None:
             self._scene_structs[self.device] = scene_struct(self._scene_arrays(), self.device)
         return launch_status(
-            hand.struct(self.device), hand.arrays["sphere"], len(hand.pieces), self._scene_structs[self.device],
+            hand.struct(self.device), hand.arrays["sphere"], self._scene_structs[self.device],
             T_world_gripper, exclude, eps=EPS, stop_at_first=stop_at_first, device=self.device, threads=self.threads,
         )

@@ -72,16 +72,12 @@ def _serve(conn, parent: int, device: str) -> None:
         _, hand_key, hand_arrays, scene_key, scene_arrays, T, exclude, eps, stop_at_first = msg
         try:
             if hand_arrays is not None:
-                hands[hand_key] = (hand_struct(hand_arrays, device), hand_arrays["sphere"], len(hand_arrays["centre"]))
+                hands[hand_key] = (hand_struct(hand_arrays, device), hand_arrays["sphere"])
             if scene_arrays is not None:  # a new scene: the requests that follow are about it
-                scenes = {scene_key: (scene_struct(scene_arrays, device), len(scene_arrays["world_lo"]))}
-            hand, sphere, pieces = hands[hand_key]
-            scene, meshes = scenes[scene_key]
-            if len(T) == 0:
-                status = np.zeros((0, pieces, meshes), dtype=np.int8)
-            else:
-                status = launch_status(hand, sphere, pieces, scene, T, exclude, eps=eps, stop_at_first=stop_at_first,
-                                       device=device, threads=default_threads())
+                scenes = {scene_key: scene_struct(scene_arrays, device)}
+            hand, sphere = hands[hand_key]
+            status = launch_status(hand, sphere, scenes[scene_key], T, exclude, eps=eps, stop_at_first=stop_at_first,
+                                   device=device, threads=default_threads())
             conn.send(("ok", status))
         except Exception as e:
             conn.send(("error", f"{e.__class__.__name__}: {e}"))
@@ -103,7 +99,8 @@ class CullWorker:
         self.answered = 0
         self._conn = None
         self._proc = None
-        self._sent: set = set()
+        self._hands_sent: set = set()  # the hands the worker keeps
+        self._scene_sent = None  # and the one scene
         if os.environ.get(ENV, "1") == "0" or "fork" not in multiprocessing.get_all_start_methods():
             return
         try:
@@ -134,10 +131,9 @@ class CullWorker:
         or None where it cannot give one. A hand's and a scene's arrays go with their first request only."""
         if self._conn is None:
             return None
-        sent_hand, sent_scene = ("hand", hand_key) in self._sent, ("scene", scene_key) in self._sent
         try:
-            self._conn.send(("status", hand_key, None if sent_hand else hand_arrays, scene_key,
-                             None if sent_scene else scene_arrays, T, exclude, eps, stop_at_first))
+            self._conn.send(("status", hand_key, None if hand_key in self._hands_sent else hand_arrays, scene_key,
+                             None if scene_key == self._scene_sent else scene_arrays, T, exclude, eps, stop_at_first))
             kind, value = self._conn.recv()
         except (EOFError, OSError) as e:
             log.debug("culling worker lost (%s): testing here", e)
@@ -145,11 +141,11 @@ class CullWorker:
             return None
         if kind != "ok":
             log.debug("culling worker failed (%s): testing here", value)
-            self._sent.discard(("hand", hand_key))
-            self._sent.discard(("scene", scene_key))
+            self._hands_sent.discard(hand_key)  # what it may have lost goes again with the next request
+            self._scene_sent = None
             return None
-        self._sent |= {("hand", hand_key), ("scene", scene_key)}
-        self._sent = {k for k in self._sent if k[0] == "hand" or k == ("scene", scene_key)}  # the worker keeps one scene
+        self._hands_sent.add(hand_key)
+        self._scene_sent = scene_key
         self.answered += 1
         return value
 

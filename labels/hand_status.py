@@ -81,14 +81,14 @@ def scene_struct(arrays: dict[str, np.ndarray], device: str) -> tuple:
 
 
 def launch_status(
-    hand, sphere: np.ndarray, pieces: int, scene: tuple, T_world_gripper: np.ndarray, exclude: np.ndarray,
+    hand, sphere: np.ndarray, scene: tuple, T_world_gripper: np.ndarray, exclude: np.ndarray,
     *, eps: float, stop_at_first: bool, device: str, threads: int,
 ) -> np.ndarray:
     """``(N, P, M)`` int8 SEPARATED / OVERLAP / UNDECIDED (:mod:`labels.hand_answers`) per (grasp, hand piece, mesh) from the kernel.
 
     Args:
         hand: :func:`hand_struct`'s struct; ``sphere``: ``(4,)`` centre (gripper frame) and radius of a ball
-            around the whole hand (m); ``pieces``: the hand's piece count P.
+            around the whole hand (m).
         scene: :func:`scene_struct`'s tuple (M meshes).
         T_world_gripper: ``(N, 4, 4)`` finite float64 gripper poses. exclude: ``(N,)`` int, a mesh to skip per
             grasp (-1: none).
@@ -105,7 +105,7 @@ def launch_status(
     n = len(T_world_gripper)
     T_all = wp.array(np.ascontiguousarray(T_world_gripper, dtype=np.float64), dtype=wp.mat44d, device=device)
     ex_all = wp.array(np.asarray(exclude).astype(np.int32), dtype=wp.int32, device=device)
-    out = wp.zeros((n, pieces, len(world_lo)), dtype=wp.int8, device=device)
+    out = wp.zeros((n, hand.centre.shape[0], world_lo.shape[0]), dtype=wp.int8, device=device)
     sphere = wp.vec4d(*np.asarray(sphere, dtype=np.float64))
 
     def launch(chunk: slice) -> None:
