@@ -58,14 +58,20 @@ def main() -> None:
         t0 = time.perf_counter()
         for c in cams:
             obs = renderer.render(c)
+        one = (time.perf_counter() - t0) / len(cams)
+        t0 = time.perf_counter()
+        for obs in renderer.render_many(cams):
+            pass
         fast = (time.perf_counter() - t0) / len(cams)
     t0 = time.perf_counter()
     for c in cams[:5]:
         naive_frame(scene, c)
     slow = (time.perf_counter() - t0) / 5
     print(f"rendering: ACRONYM Table + {len(scene.placed)} Mugs, 640x480, depth + mask + world cloud per frame")
-    print(f"scenegen: {1 / fast:6.1f} frames/s  ({fast * 1000:.1f} ms/frame, one renderer, one pass; {len(obs.points_world)} points last frame)")
-    print(f"naive:    {1 / slow:6.1f} frames/s  ({slow * 1000:.1f} ms/frame, new renderer, 1 + {len(scene.objects)} passes)")
+    print(f"scenegen render_many: {1 / fast:6.1f} frames/s  ({fast * 1000:.1f} ms/frame, one renderer, one pass, the next "
+          f"view drawn while the last is back-projected; {len(obs.points_world)} points last frame)")
+    print(f"scenegen render():    {1 / one:6.1f} frames/s  ({one * 1000:.1f} ms/frame, one view at a time)")
+    print(f"naive:                {1 / slow:6.1f} frames/s  ({slow * 1000:.1f} ms/frame, new renderer, 1 + {len(scene.objects)} passes)")
     print(f"ratio: {slow / fast:.1f}x")
 
 

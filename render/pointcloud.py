@@ -6,7 +6,7 @@ import numpy as np
 
 from render.camera import Camera
 
-__all__ = ["backproject", "to_open3d", "segment_points", "write_point_cloud"]
+__all__ = ["backproject", "backproject_pixels", "to_open3d", "segment_points", "write_point_cloud"]
 
 
 _GRIDS: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
@@ -52,8 +52,22 @@ def backproject(depth: np.ndarray, camera: Camera, *, world: bool = True) -> tup
     if (w, h) != (camera.width, camera.height):
         raise ValueError(f"depth image is {w} x {h}, camera is {camera.width} x {camera.height}")
     idx = np.flatnonzero(depth.reshape(-1) > 0)
-    z = depth.reshape(-1)[idx].astype(np.float64)
-    u, v = _pixel_grid(w, h)
+    return backproject_pixels(idx, depth.reshape(-1)[idx], camera, world=world), idx
+
+
+def backproject_pixels(idx: np.ndarray, z: np.ndarray, camera: Camera, *, world: bool = True) -> np.ndarray:
+    """Back-project chosen pixels of a depth image (what :func:`backproject` does after finding the valid ones).
+
+    Args:
+        idx: ``(N,)`` int64 row-major pixel indices.
+        z: ``(N,)`` their depths along the camera z axis (m).
+        camera, world: as :func:`backproject`.
+
+    Returns:
+        ``(N, 3)`` float32 points.
+    """
+    z = np.asarray(z).astype(np.float64)
+    u, v = _pixel_grid(camera.width, camera.height)
     pts = np.empty((len(idx), 3), dtype=np.float64)
     np.multiply(u[idx] - camera.cx, z, out=pts[:, 0])
     pts[:, 0] /= camera.fx
@@ -62,7 +76,7 @@ def backproject(depth: np.ndarray, camera: Camera, *, world: bool = True) -> tup
     pts[:, 2] = z
     if world:
         pts = _rigid_transform(pts, camera.T_world_camera)
-    return pts.astype(np.float32), idx
+    return pts.astype(np.float32)
 
 
 def segment_points(points: np.ndarray, ids: np.ndarray) -> dict[int, np.ndarray]:

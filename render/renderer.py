@@ -1,8 +1,10 @@
 """Offscreen rendering with pyrender on EGL: metric depth and instance masks from one pass.
 
 One :class:`Renderer` holds one GL context and one pyrender scene for a set of posed meshes and renders
-any number of cameras with it. The pass uses pyrender's segmentation mode (flat per-instance colours)
-and reads depth from the same pass. pyrender renders into a 4x multisampled framebuffer, whose resolve
+any number of cameras with it. One pass gives ids and depth: pyrender's segmentation shader (flat
+per-instance colours) with its GL state and draw order, issued by :meth:`Renderer._draw_ids` without
+pyrender's per-primitive Python work. :meth:`Renderer.render_many` issues each view's pass before turning
+the previous view's buffers into an :class:`Observation`, so the rasteriser works meanwhile. pyrender renders into a 4x multisampled framebuffer, whose resolve
 blends colours and picks depth samples off the pixel centre at silhouettes; :class:`_SingleSampleRenderer`
 allocates the same framebuffer with one sample and a 32-bit float depth buffer instead, so ids are exact
 and depth is the pixel-centre depth.
@@ -12,17 +14,22 @@ from __future__ import annotations
 
 import logging
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
 import trimesh
 
 from render.camera import Camera
-from render.pointcloud import backproject
+from render.pointcloud import backproject_pixels
 
 __all__ = ["RenderItem", "Observation", "Renderer", "RenderError", "encode_ids", "decode_ids"]
 
 log = logging.getLogger(__name__)
+
+
+#: ``GL_MESA_pack_invert``'s pixel-store parameter: glReadPixels returns the rows top first.
+_GL_PACK_INVERT_MESA = 0x8758
 
 
 class RenderError(RuntimeError):
@@ -122,36 +129,6 @@ def _single_sample_renderer_class(pyrender):
             finally:
                 pr.glRenderbufferStorageMultisample, pr.glRenderbufferStorage = multisample, single
 
-        #: set for the segmentation pass: the framebuffer read returns ``(H, W)`` ids, not colours
-        ids_pass = False
-
-        def _read_main_framebuffer(self, scene, flags):
-            if not self.ids_pass:
-                return super()._read_main_framebuffer(scene, flags)
-            # The one-sample buffers are read directly (pyrender first blits them into a second framebuffer, an
-            # identical copy here). Depth is linearised with pyrender's own float32 formula on the whole image at
-            # once (the same values, without its masked copies); the colour is read as RGBA words, whose low
-            # 24 bits are the instance id (encode_ids' little-endian order), so decoding is one mask.
-            width, height = self._main_fb_dims[0], self._main_fb_dims[1]
-            GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self._main_fb_ms)
-            raw = np.frombuffer(GL.glReadPixels(0, 0, width, height, GL.GL_DEPTH_COMPONENT, GL.GL_FLOAT), dtype=np.float32)
-            raw = raw.reshape(height, width)
-            cam = scene.main_camera_node.camera
-            z_near, z_far = float(cam.znear), None if cam.zfar is None else float(cam.zfar)
-            z = raw * np.float32(2.0)  # float32 throughout, each step as pyrender's expression rounds it
-            z -= np.float32(1.0)
-            if z_far is None:
-                np.subtract(np.float32(1.0), z, out=z)
-                np.divide(np.float32(2 * z_near), z, out=z)
-            else:
-                z *= np.float32(z_far - z_near)
-                np.subtract(np.float32(z_far + z_near), z, out=z)
-                np.divide(np.float32(2.0 * z_near * z_far), z, out=z)
-            z[raw == 1.0] = 0.0
-            words = np.frombuffer(GL.glReadPixels(0, 0, width, height, GL.GL_RGBA, GL.GL_UNSIGNED_BYTE), dtype="<i4")
-            ids = words.reshape(height, width) & 0xFFFFFF
-            return ids[::-1].copy(), z[::-1].copy()  # GL's rows run bottom to top
-
     return _SingleSampleRenderer
 
 
@@ -204,6 +181,7 @@ class Renderer:
             self._platform.init_context()
             self._platform.make_current()
             self._renderer = _single_sample_renderer_class(pyrender)(width, height)
+            self._prepare_ids_pass()
         except Exception as e:
             platform = getattr(self, "_platform", None)
             if platform is not None:
@@ -251,22 +229,172 @@ class Renderer:
         r = self._renderer
         r.viewport_width, r.viewport_height = camera.width, camera.height
 
+    def _prepare_ids_pass(self) -> None:
+        """Upload the meshes and compile pyrender's segmentation program now (pyrender would on the first
+        render), and keep per mesh node what its draw needs: the primitives' programs, its pose and id colour as
+        float32 (what pyrender's uniform calls convert them to)."""
+        from OpenGL import GL
+        from pyrender.constants import ProgramFlags
+
+        r, flags = self._renderer, self._pyrender.RenderFlags
+        r._update_context(self._scene, flags.SEG)
+        self._draws = {}
+        for node, color in self._seg.items():
+            prims = []
+            for prim in node.mesh.primitives:
+                prog = r._get_primitive_program(prim, flags.SEG | flags.OFFSCREEN, ProgramFlags.USE_MATERIAL)
+                loc = {k: GL.glGetUniformLocation(prog._program_id, k) for k in ("V", "P", "M", "color")}
+                prims.append((prim, prog, loc))
+            pose = np.asarray(self._scene.get_pose(node), dtype=np.float64).astype(np.float32)
+            self._draws[node] = (prims, pose, (np.asarray(color) / 255.0).astype(np.float32))
+        n = GL.glGetIntegerv(GL.GL_NUM_EXTENSIONS)
+        self._pack_invert = any(GL.glGetStringi(GL.GL_EXTENSIONS, i) == b"GL_MESA_pack_invert" for i in range(n))
+        self._passes = 0  # passes drawn: render_many sees whether another call drew while it waited
+
+    def _draw_ids(self) -> None:
+        """Issue the ids-and-depth pass for the current camera: pyrender's segmentation pass (its shader, GL
+        state, back-to-front node order and uniform values), with each program bound and the camera's matrices
+        set once instead of per primitive. Returns at once; the read waits for the rasteriser."""
+        import ctypes
+
+        from OpenGL import GL
+
+        r, flags = self._renderer, self._pyrender.RenderFlags
+        r._configure_forward_pass_viewport(flags.OFFSCREEN)  # framebuffer (resized if needed), viewport, depth test
+        GL.glClearColor(0.0, 0.0, 0.0, 1.0)
+        GL.glClear(GL.GL_COLOR_BUFFER_BIT | GL.GL_DEPTH_BUFFER_BIT)
+        GL.glDisable(GL.GL_MULTISAMPLE)
+        GL.glEnable(GL.GL_CULL_FACE)
+        GL.glCullFace(GL.GL_BACK)
+        GL.glEnable(GL.GL_BLEND)
+        GL.glBlendFunc(GL.GL_ONE, GL.GL_ZERO)
+        GL.glPolygonMode(GL.GL_FRONT_AND_BACK, GL.GL_FILL)
+        GL.glDisable(GL.GL_PROGRAM_POINT_SIZE)
+        V, P = r._get_camera_matrices(self._scene)
+        V, P = V.astype(np.float32), P.astype(np.float32)
+        bound = None
+        for node in r._sorted_mesh_nodes(self._scene):
+            draw = self._draws.get(node)
+            if draw is None or not node.mesh.is_visible:
+                continue
+            prims, pose, color = draw
+            for prim, prog, loc in prims:
+                if prog is not bound:
+                    prog._bind()
+                    GL.glUniformMatrix4fv(loc["V"], 1, GL.GL_TRUE, V)
+                    GL.glUniformMatrix4fv(loc["P"], 1, GL.GL_TRUE, P)
+                    bound = prog
+                GL.glUniformMatrix4fv(loc["M"], 1, GL.GL_TRUE, pose)
+                GL.glUniform3fv(loc["color"], 1, color)
+                GL.glBindVertexArray(prim._vaid)
+                n = 1 if prim.poses is None else len(prim.poses)
+                if prim.indices is not None:
+                    GL.glDrawElementsInstanced(prim.mode, prim.indices.size, GL.GL_UNSIGNED_INT, ctypes.c_void_p(0), n)
+                else:
+                    GL.glDrawArraysInstanced(prim.mode, 0, len(prim.positions), n)
+        GL.glBindVertexArray(0)
+        if bound is not None:
+            bound._unbind()
+        GL.glFlush()
+        self._passes += 1
+
+    def _read_ids(self) -> tuple[np.ndarray, np.ndarray]:
+        """The pass's buffers, waiting for the rasteriser: ``(H, W)`` float32 depth-buffer values and ``(H, W)``
+        int32 RGBA words (low 24 bits: the id, :func:`encode_ids`' little-endian order), top row first. The
+        one-sample buffers are read directly (pyrender first blits them into a second, identical framebuffer);
+        where the driver has ``GL_MESA_pack_invert`` (Mesa's), it returns the rows top first, else the rows
+        are flipped here."""
+        from OpenGL import GL
+
+        r = self._renderer
+        width, height = r._main_fb_dims[0], r._main_fb_dims[1]
+        GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, r._main_fb_ms)
+        if self._pack_invert:
+            GL.glPixelStorei(_GL_PACK_INVERT_MESA, GL.GL_TRUE)
+        try:
+            raw = np.frombuffer(GL.glReadPixels(0, 0, width, height, GL.GL_DEPTH_COMPONENT, GL.GL_FLOAT), dtype=np.float32)
+            words = np.frombuffer(GL.glReadPixels(0, 0, width, height, GL.GL_RGBA, GL.GL_UNSIGNED_BYTE), dtype="<i4")
+        finally:
+            if self._pack_invert:  # pyrender's own reads (the colour pass) flip the rows themselves
+                GL.glPixelStorei(_GL_PACK_INVERT_MESA, GL.GL_FALSE)
+        raw, words = raw.reshape(height, width), words.reshape(height, width)
+        return (raw, words) if self._pack_invert else (raw[::-1], words[::-1])
+
+    def _observation(self, camera: Camera, raw: np.ndarray, words: np.ndarray, image: np.ndarray | None) -> Observation:
+        """Depth, mask and points from :meth:`_read_ids`' buffers. Depth is linearised with pyrender's own
+        float32 formula (each step rounded as its expression rounds it), on the covered pixels only."""
+        h, w = raw.shape
+        raw = raw.reshape(-1)
+        idx = np.flatnonzero(raw != np.float32(1.0))  # the far plane's value: nothing drawn there
+        z = raw[idx] * np.float32(2.0)
+        z -= np.float32(1.0)
+        z_near, z_far = float(camera.z_near), None if camera.z_far is None else float(camera.z_far)
+        if z_far is None:
+            np.subtract(np.float32(1.0), z, out=z)
+            np.divide(np.float32(2 * z_near), z, out=z)
+        else:
+            z *= np.float32(z_far - z_near)
+            np.subtract(np.float32(z_far + z_near), z, out=z)
+            np.divide(np.float32(2.0 * z_near * z_far), z, out=z)
+        depth = np.zeros(h * w, dtype=np.float32)
+        depth[idx] = z
+        ids = words.reshape(-1)[idx] & 0xFFFFFF
+        mask = np.zeros(h * w, dtype=np.int32)
+        mask[idx] = ids
+        points = backproject_pixels(idx, z, camera, world=True)
+        return Observation(camera, depth.reshape(h, w), mask.reshape(h, w), points, ids.astype(np.int32), idx, image)
+
+    def _rgb(self) -> np.ndarray:
+        image, _ = self._renderer.render(self._scene, self._pyrender.RenderFlags.OFFSCREEN)
+        return np.ascontiguousarray(image[..., :3])
+
     def render(self, camera: Camera, *, rgb: bool = False) -> Observation:
-        """Render one view: depth and mask from one segmentation pass (plus a shaded pass if ``rgb``)."""
+        """Render one view: depth and mask from one pass (plus a shaded pass if ``rgb``)."""
+        raw, words, image = self._pass(camera, rgb)
+        return self._observation(camera, raw, words, image)
+
+    def _pass(self, camera: Camera, rgb: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Draw one view and read its buffers (:meth:`_read_ids`), and its colour image if ``rgb``."""
         if self._renderer is None:
             raise RenderError("the renderer is closed")
-        flags = self._pyrender.RenderFlags
-        self._platform.make_current()
+        self._platform.make_current()  # the caller may have made another context current
         self._set_camera(camera)
-        self._renderer.ids_pass = True
-        try:
-            ids, depth = self._renderer.render(self._scene, flags.SEG | flags.OFFSCREEN, self._seg)
-        finally:
-            self._renderer.ids_pass = False
-        mask = np.where(depth > 0, ids, 0).astype(np.int32)
-        image = None
-        if rgb:
-            image, _ = self._renderer.render(self._scene, flags.OFFSCREEN)
-            image = np.ascontiguousarray(image[..., :3])
-        points, idx = backproject(depth, camera, world=True)
-        return Observation(camera, depth, mask, points, mask.reshape(-1)[idx], idx, image)
+        self._draw_ids()
+        raw, words = self._read_ids()
+        return raw, words, self._rgb() if rgb else None
+
+    def render_many(self, cameras, *, rgb: bool = False) -> Iterator[Observation]:
+        """Render views in turn: the same observations as :meth:`render` of each camera, faster.
+
+        Each view's pass is issued before the previous view's buffers are turned into depth, mask and points
+        (and before that observation is handed over), so the rasteriser (llvmpipe's threads, or the GPU) draws
+        while this thread works. The caller may render with this renderer between two views (the pending view
+        is then drawn again).
+
+        Args:
+            cameras: an iterable of :class:`render.Camera`.
+            rgb: also a shaded colour image per view.
+
+        Yields:
+            one :class:`Observation` per camera, in order.
+        """
+        if self._renderer is None:
+            raise RenderError("the renderer is closed")
+        pending = None
+        for camera in cameras:
+            self._platform.make_current()
+            self._set_camera(camera)
+            self._draw_ids()
+            drawn = self._passes
+            if pending is not None:
+                yield self._observation(*pending)
+                if self._renderer is None:
+                    raise RenderError("the renderer is closed")
+                self._platform.make_current()  # the caller may have made another context current
+                if self._passes != drawn:  # the caller rendered with this renderer meanwhile: draw this view again
+                    self._set_camera(camera)
+                    self._draw_ids()
+            raw, words = self._read_ids()
+            pending = (camera, raw, words, self._rgb() if rgb else None)
+        if pending is not None:
+            yield self._observation(*pending)

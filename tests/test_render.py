@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -64,6 +66,50 @@ def test_depth_mask_and_points_against_ray_casting(scene, renderer, kind):
         assert np.median(d) <= 5e-4
         np.testing.assert_array_equal(obs.point_ids, obs.mask.reshape(-1)[obs.pixel_index])
         assert set(np.unique(obs.point_ids)) <= set(range(1, len(scene.objects) + 1))
+
+
+def _same(a, b):
+    for f in ("depth", "mask", "points_world", "point_ids", "pixel_index", "rgb"):
+        x, y = getattr(a, f), getattr(b, f)
+        assert (x is None) == (y is None), f
+        if x is not None:
+            assert x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes(), f
+
+
+def test_render_many_gives_render_s_observations(scene, renderer):
+    """The pipelined batch gives each camera's observation byte for byte, colour images included, cameras of
+    another size among them, and with another render() between two of its views (the pending view drawn again)."""
+    cams = scene_cameras(scene, 4, rng=np.random.default_rng(5))
+    small = scene_cameras(scene, 1, rng=np.random.default_rng(6), camera=CAMERAS["off-centre, non-square"](np.eye(4)))
+    cams = cams[:2] + small + cams[2:]
+    one = [renderer.render(c, rgb=True) for c in cams]
+    for a, b in zip(one, renderer.render_many(cams, rgb=True)):
+        _same(a, b)
+    got = []
+    for k, obs in enumerate(renderer.render_many(cams)):
+        got.append(obs)
+        if k == 1:
+            renderer.render(cams[0])  # draws over the view render_many has pending
+    assert len(got) == len(cams)
+    for a, b in zip(one, got):
+        assert b.rgb is None
+        _same(a, dataclasses.replace(b, rgb=a.rgb))
+    assert list(renderer.render_many([])) == []
+
+
+def test_rows_flipped_here_equal_rows_read_top_first(scene, renderer):
+    """Where the driver lacks GL_MESA_pack_invert (NVIDIA's EGL), the rows are flipped after reading: the
+    same observations."""
+    if not renderer._pack_invert:
+        pytest.skip("this driver has no GL_MESA_pack_invert: the flipping path is the only one")
+    cam = scene_cameras(scene, 1, rng=np.random.default_rng(7))[0]
+    a = renderer.render(cam)
+    renderer._pack_invert = False
+    try:
+        b = renderer.render(cam)
+    finally:
+        renderer._pack_invert = True
+    _same(a, b)
 
 
 def test_same_seed_same_images(scene, renderer, tmp_path):

@@ -97,8 +97,7 @@ def render_views(
     palette = mask_palette(len(scene.objects) + 1)
     paths = []
     with Renderer(render_items(scene), width=cameras[0].width, height=cameras[0].height) as renderer:
-        for k, cam in enumerate(cameras):
-            obs = renderer.render(cam, rgb=rgb)
+        for k, obs in enumerate(renderer.render_many(cameras, rgb=rgb)):
             paths.append(write_view(out_dir, k, obs, palette=palette))
             if clouds:
                 write_point_cloud(Path(out_dir) / f"view_{k:03d}.ply", obs.points_world)
