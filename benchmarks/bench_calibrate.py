@@ -2,8 +2,9 @@
 calibrated labels (geometry + simulator), beside the majority baseline, with grasps/s of each.
 
 Every grasp file given (files or folders; default: the FleX calibration set in ../shared/flex and the ACRONYM
-sample's Mug in ../shared/acronym) gets a fixed subsample of ``--num`` grasps labelled by our Warp simulator,
-and their geometric features computed (:mod:`labels.features`). The files are split in two halves by a fixed
+sample's Mug in ../shared/acronym) gets a fixed subsample of grasps labelled by our Warp simulator, and their
+geometric features computed (:mod:`labels.features`): ``--num`` per file on the judged half, ``--fit-num`` (default
+all, what ``scenegen calibrate`` fits on) on the half the models are fitted on. The files are split in two halves by a fixed
 rule on the object id (:func:`scenegen.app.calibrate.split_half`). Printed, per category and pooled, for the judged
 half (``--half``, default ``check``): precision, recall, accuracy against FleX's ``object_in_gripper`` and the
 majority-label baseline, for
@@ -15,7 +16,7 @@ majority-label baseline, for
   nearest other grasps of the same object (:func:`neighbour_vote`); it reads the judged object's labels.
 Speeds: the simulator's grasps/s (2 processes), and the calibration's (features + model) grasps/s.
 
-    python benchmarks/bench_calibrate.py [FILES or FOLDERS ...] [--num 200] [--half check|fit|all]
+    python benchmarks/bench_calibrate.py [FILES or FOLDERS ...] [--num 200] [--fit-num N] [--half check|fit|all]
         [--trials K] [--set FIELD=VALUE ...] [--jobs 2] [--json OUT.json] [--cache DIR]
 
 ``--set`` overrides ``ShakeConfig`` fields (e.g. ``--set grip_force=5``), so a search can drive it
@@ -83,7 +84,8 @@ def label_file(path: Path, mesh_root: str | None, num: int, config: ShakeConfig,
         raise GraspFileError(f"{path}: no FleX labels (grasps/qualities/flex/object_in_gripper)")
     asset = load_asset(path, mesh_root=mesh_root)
     n = len(gf.grasps)
-    idx = np.sort(np.random.default_rng(0).permutation(n)[: min(num, n)])
+    num = min(num, n)  # the cache's key counts the grasps taken, so "all" and 2000 of 2000 are one entry
+    idx = np.sort(np.random.default_rng(0).permutation(n)[:num])
     T = gf.grasps.transforms[idx]
     t0 = time.perf_counter()
     feats = grasp_features(asset.work_mesh, T, panda(), mass=asset.mass, com=asset.com, inertia=asset.inertia)
@@ -205,7 +207,9 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("sources", nargs="*", help="ACRONYM grasp files or folders of them (default: ../shared/flex and ../shared/acronym)")
     p.add_argument("--mesh-root", default=None, help="root their object/file is relative to (default: the folder above each file's folder)")
-    p.add_argument("--num", type=int, default=200, help="grasps per file (a fixed subsample; 2000: all)")
+    p.add_argument("--num", type=int, default=200, help="grasps per file judged (a fixed subsample; 2000: all)")
+    p.add_argument("--fit-num", type=int, default=None, help="grasps per file the models are fitted on (default all, as "
+                   "`scenegen calibrate` fits)")
     p.add_argument("--half", choices=["fit", "check", "all"], default="check", help="the half judged (models fit on the other)")
     p.add_argument("--trials", type=int, default=None, help="runs per grasp (default ShakeConfig.trials)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override a ShakeConfig field")
@@ -231,19 +235,22 @@ def main() -> None:
     models = args.half != "all" and not args.sim_only
     # the judged half, and the other one too where the models are fitted on it
     wanted = [(f, c, h) for f, c, h in files if models or h in judged_halves]
-    print(f"{len(wanted)} files, {args.num} grasps each, config overrides {overrides or 'none'}")
+    fit_num = args.fit_num or 10**9
+    print(f"{len(wanted)} files, {args.num} grasps each judged" + (f", models fitted on {args.fit_num or 'all'} per file" if models else "")
+          + f", config overrides {overrides or 'none'}")
     jobs = args.jobs if args.device == "cpu" else 1
     t0 = time.perf_counter()
     results: dict[Path, dict] = {}
     with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
-        futures = {f: pool.submit(label_file, f, args.mesh_root, args.num, config, args.device, args.cache) for f, _, _ in wanted}
+        futures = {f: pool.submit(label_file, f, args.mesh_root, args.num if h in judged_halves else fit_num, config, args.device, args.cache)
+                   for f, _, h in wanted}
         for f, fut in futures.items():
             try:
                 results[f] = fut.result()
             except (GraspFileError, MeshError, ValueError) as e:  # a bad file is reported, the rest go on
                 print(f"skipped {f.name}: {e}")
     wall = time.perf_counter() - t0
-    report = {"overrides": overrides, "num": args.num, "halves": {}, "models": {},
+    report = {"overrides": overrides, "num": args.num, "fit_num": args.fit_num, "halves": {}, "models": {},
               "files": {f.name: {k: v for k, v in r.items() if k not in ("features", "sim")} for f, r in results.items()}}
     cat_of = {f: c for f, c, _ in files}
     for half in judged_halves:
