@@ -33,7 +33,8 @@ def plan(quick: bool) -> list[tuple[str, list[str]]]:
         ("dataset", ["bench_dataset.py", "--scenes", "20" if quick else "200"]),
         ("dataset manifest", ["bench_manifest.py", "--max", "100000" if quick else "1000000"]),
         ("viewer", ["bench_viewer.py"]),
-        ("labels against FleX", ["bench_calibrate.py", "--half", "check", "--quiet", "--num", "100" if quick else "300"]),
+        ("labels against FleX", ["bench_calibrate.py", "--half", "check", "--quiet", "--num", "100" if quick else "300"]
+         + (["--fit-num", "300"] if quick else [])),
     ]
 
 
