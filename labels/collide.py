@@ -302,6 +302,45 @@ def _piece_tables(piece: trimesh.Trimesh, planes: np.ndarray, lo: np.ndarray, hi
     return cached_arrays("hand_pieces", 1, inputs, build)
 
 
+def _hand_arrays(pieces: Sequence[trimesh.Trimesh], solid: bool, lo: np.ndarray, hi: np.ndarray) -> dict[str, np.ndarray]:
+    """A hand's kernel input (:mod:`labels.hand_status`'s names): its pieces' boxes, a ball around them, their
+    triangle trees, face planes and per-piece tables (:func:`_piece_tables`); built once per machine and hand
+    geometry (:func:`labels.diskcache.cached_arrays`, one entry keyed by every piece's vertices and faces), so a
+    command reads one file for it instead of one per piece and table."""
+    from labels.diskcache import cached_arrays
+
+    def build() -> dict[str, np.ndarray]:
+        centres, halves = (lo + hi) / 2, (hi - lo) / 2
+        # a ball around the whole hand (the centre of its bounds, out to the farthest box corner)
+        c = (lo.min(axis=0) + hi.max(axis=0)) / 2
+        r = float(np.max(np.linalg.norm(np.abs(centres - c) + halves, axis=1)))
+        a = {"solid": np.full(len(pieces), int(solid), dtype=np.int32), "centre": centres, "half": halves,
+             "sphere": np.array([*c, r * (1 + 1e-9) + 1e-9])}
+        a.update(_tree_arrays([trimesh.Trimesh() if solid else p for p in pieces]))
+        planes = [np.zeros((0, 4)) if solid or not p.is_convex else _face_planes(p) for p in pieces]
+        counts = np.array([len(q) for q in planes], dtype=np.int32)
+        a["plane_count"] = counts
+        a["plane_first"] = np.r_[0, np.cumsum(counts)[:-1]].astype(np.int32)
+        a["planes"] = np.concatenate(planes) if counts.sum() else np.zeros((1, 4))
+        tables = [_piece_tables(p, q, lo_, hi_) for p, q, lo_, hi_ in zip(pieces, planes, lo, hi)]
+        a["max_fit_width"] = np.array([float(t["max_fit_width"]) for t in tables])
+        a["inner_centre"] = np.array([t["inner_centre"] for t in tables])
+        a["inner_half"] = np.array([t["inner_half"] for t in tables])
+        a["grid_origin"] = np.array([t["grid_origin"] for t in tables])
+        a["grid_cell"] = np.array([float(t["grid_cell"]) for t in tables])
+        a["grid_dims"] = np.array([t["grid"].shape for t in tables], dtype=np.int32)
+        sizes = np.array([t["grid"].size for t in tables])
+        a["grid_offset"] = np.r_[0, np.cumsum(sizes)[:-1]].astype(np.int32)
+        a["grid"] = np.concatenate([t["grid"].reshape(-1) for t in tables]).astype(np.int16)
+        a["sdf"] = np.concatenate([t["sdf"].reshape(-1) for t in tables]).astype(np.float32)
+        return a
+
+    inputs: list = [float(solid), len(pieces), GRID_CELL, EPS]
+    for p in pieces:
+        inputs += [p.vertices, p.faces]
+    return cached_arrays("hand_arrays", 1, inputs, build)
+
+
 class _Hand:
     """A hand as kernel input: P pieces (solid boxes or closed surfaces), gripper frame, and their FCL shapes.
 
@@ -316,29 +355,7 @@ class _Hand:
         lo = np.array([p.bounds[0] for p in self.pieces], dtype=np.float64)
         hi = np.array([p.bounds[1] for p in self.pieces], dtype=np.float64)
         self.centres, self.halves = (lo + hi) / 2, (hi - lo) / 2
-        # a ball around the whole hand (the centre of its bounds, out to the farthest box corner)
-        c = (lo.min(axis=0) + hi.max(axis=0)) / 2
-        r = float(np.max(np.linalg.norm(np.abs(self.centres - c) + self.halves, axis=1)))
-        a = {"solid": np.full(len(self.pieces), int(solid), dtype=np.int32), "centre": self.centres, "half": self.halves,
-             "sphere": np.array([*c, r * (1 + 1e-9) + 1e-9])}
-        a.update(_tree_arrays([trimesh.Trimesh() if solid else p for p in self.pieces]))
-        planes = [np.zeros((0, 4)) if solid or not p.is_convex else _face_planes(p) for p in self.pieces]
-        counts = np.array([len(q) for q in planes], dtype=np.int32)
-        a["plane_count"] = counts
-        a["plane_first"] = np.r_[0, np.cumsum(counts)[:-1]].astype(np.int32)
-        a["planes"] = np.concatenate(planes) if counts.sum() else np.zeros((1, 4))
-        tables = [_piece_tables(p, q, lo_, hi_) for p, q, lo_, hi_ in zip(self.pieces, planes, lo, hi)]
-        a["max_fit_width"] = np.array([float(t["max_fit_width"]) for t in tables])
-        a["inner_centre"] = np.array([t["inner_centre"] for t in tables])
-        a["inner_half"] = np.array([t["inner_half"] for t in tables])
-        a["grid_origin"] = np.array([t["grid_origin"] for t in tables])
-        a["grid_cell"] = np.array([float(t["grid_cell"]) for t in tables])
-        a["grid_dims"] = np.array([t["grid"].shape for t in tables], dtype=np.int32)
-        sizes = np.array([t["grid"].size for t in tables])
-        a["grid_offset"] = np.r_[0, np.cumsum(sizes)[:-1]].astype(np.int32)
-        a["grid"] = np.concatenate([t["grid"].reshape(-1) for t in tables]).astype(np.int16)
-        a["sdf"] = np.concatenate([t["sdf"].reshape(-1) for t in tables]).astype(np.float32)
-        self.arrays = a
+        self.arrays = _hand_arrays(self.pieces, solid, lo, hi)
         self._structs: dict = {}
         self._fcl: list | None = None
 
