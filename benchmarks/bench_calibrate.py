@@ -158,6 +158,9 @@ def parse_sets(items: list[str]) -> dict:
         if k not in fields:
             sys.exit(f"bench_calibrate: --set {it}: ShakeConfig has no field {k!r}")
         t = fields[k]
+        if v == "None" and "None" in t:  # an optional field switched off (grip_force=None: the grip per kilogram)
+            out[k] = None
+            continue
         out[k] = int(v) if t in ("int", "<class 'int'>") else v if "Literal" in t else float(v)
     return out
 

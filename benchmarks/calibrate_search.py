@@ -39,12 +39,18 @@ def space(trial) -> dict:
         "contact_friction": trial.suggest_float("contact_friction", 0.5, 7.0, log=True),
         "finger_margin": trial.suggest_float("finger_margin", 0.0, 0.002),
     }
+    # the contact normal (since the 157th candidate; the 156 before it were measured with the box faces' normals,
+    # and replay as "hand")
+    c["contact_normal"] = trial.suggest_categorical("contact_normal", ["hand", "object"])
+    if c["contact_normal"] == "object":
+        c["object_normal_max_tilt"] = trial.suggest_float("object_normal_max_tilt", 0.5, 1.4)
     if trial.suggest_categorical("pivot", ["grasp_centre", "hand_origin"]) == "hand_origin":
         c["rotation_pivot"] = 0.0  # FleX's Grasping scene: the hand's base joint turns about its own origin
     if trial.suggest_categorical("grip", ["newtons", "per_kg"]) == "newtons":
         c["grip_force"] = trial.suggest_float("grip_force", 0.3, 10.0, log=True)
         c["max_grip_acceleration"] = trial.suggest_float("max_grip_acceleration", 100.0, 1000.0, log=True)
-    else:
+    else:  # the grip per kilogram (grip_force=None; the default until the sixth session, so explicit since)
+        c["grip_force"] = None
         c["grip_acceleration"] = trial.suggest_float("grip_acceleration", 10.0, 300.0, log=True)
     return c
 
@@ -84,7 +90,8 @@ def main() -> None:
     log = Path(args.log)
     done = [json.loads(line) for line in log.read_text().splitlines() if line.strip()] if log.exists() else []
     for r in done:  # replay: the sampler learns from what was already measured
-        study.add_trial(optuna.trial.create_trial(params=r["params"], distributions=_distributions(r["params"]), value=r["objective"]))
+        params = {"contact_normal": "hand", **r["params"]}  # logged before the contact normal was searched
+        study.add_trial(optuna.trial.create_trial(params=params, distributions=_distributions(params), value=r["objective"]))
     while len(study.trials) < args.candidates:
         trial = study.ask()
         cand = space(trial)
@@ -128,6 +135,8 @@ def _distributions(params: dict) -> dict:
         "grip_force": D.FloatDistribution(0.3, 10.0, log=True),
         "max_grip_acceleration": D.FloatDistribution(100.0, 1000.0, log=True),
         "grip_acceleration": D.FloatDistribution(10.0, 300.0, log=True),
+        "contact_normal": D.CategoricalDistribution(["hand", "object"]),
+        "object_normal_max_tilt": D.FloatDistribution(0.5, 1.4),
     }
     return {k: table[k] for k in params}
 
