@@ -84,6 +84,10 @@ def main() -> None:
     p.add_argument("--num", type=int, default=50)
     p.add_argument("--trials", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--enqueue-object", type=int, default=0, metavar="K",
+                   help="first measure the K best logged candidates again with the object's normals (contact_normal='object', "
+                        "60 degrees), unless the log has them: the replayed candidates all used the box faces' normals, so the "
+                        "sampler has no measurement of the object's")
     args = p.parse_args()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = optuna.create_study(direction="maximize", sampler=optuna.samplers.TPESampler(seed=args.seed))
@@ -92,7 +96,14 @@ def main() -> None:
     for r in done:  # replay: the sampler learns from what was already measured
         params = {"contact_normal": "hand", **r["params"]}  # logged before the contact normal was searched
         study.add_trial(optuna.trial.create_trial(params=params, distributions=_distributions(params), value=r["objective"]))
-    while len(study.trials) < args.candidates:
+    logged = [r["params"] for r in done]
+    for r in sorted(done, key=lambda r: r["objective"], reverse=True)[: args.enqueue_object]:
+        params = {**r["params"], "contact_normal": "object", "object_normal_max_tilt": 1.0471975511965976}
+        if params not in logged:
+            study.enqueue_trial(params)
+            logged.append(params)
+    waiting = optuna.trial.TrialState.WAITING
+    while sum(t.state != waiting for t in study.trials) < args.candidates:  # enqueued ones count once measured
         trial = study.ask()
         cand = space(trial)
         try:
@@ -108,7 +119,7 @@ def main() -> None:
             f.write(json.dumps(rep) + "\n")
         done.append(rep)
         pooled = rep["halves"]["fit"]["pooled"]
-        print(f"[{len(study.trials)}] {cand}: objective {value:.3f} acc {pooled['accuracy']:.3f} P {pooled['precision']:.3f} R {pooled['recall']:.3f}", flush=True)
+        print(f"[{len(done)}] {cand}: objective {value:.3f} acc {pooled['accuracy']:.3f} P {pooled['precision']:.3f} R {pooled['recall']:.3f}", flush=True)
     ranked = sorted(done, key=lambda r: r["objective"], reverse=True)
     for r in ranked[:5]:
         fit = r["halves"]["fit"]

@@ -9,7 +9,7 @@ import os
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 from render.camera import OPENCV_TO_OPENGL, Camera, look_at, realsense_d435, sample_cameras  # noqa: E402
-from render.pointcloud import backproject, segment_points, to_open3d, write_point_cloud  # noqa: E402
+from render.pointcloud import backproject, backproject_pixels, segment_points, to_open3d, write_point_cloud  # noqa: E402
 from render.renderer import Observation, Renderer, RenderError, RenderItem, decode_ids, encode_ids  # noqa: E402
 
 __all__ = [
@@ -19,6 +19,7 @@ __all__ = [
     "sample_cameras",
     "OPENCV_TO_OPENGL",
     "backproject",
+    "backproject_pixels",
     "segment_points",
     "to_open3d",
     "write_point_cloud",
