@@ -338,11 +338,11 @@ class Renderer:
             np.divide(np.float32(2.0 * z_near * z_far), z, out=z)
         depth = np.zeros(h * w, dtype=np.float32)
         depth[idx] = z
-        ids = words.reshape(-1)[idx] & 0xFFFFFF
+        ids = (words.reshape(-1)[idx] & 0xFFFFFF).astype(np.int32, copy=False)
         mask = np.zeros(h * w, dtype=np.int32)
         mask[idx] = ids
         points = backproject_pixels(idx, z, camera, world=True)
-        return Observation(camera, depth.reshape(h, w), mask.reshape(h, w), points, ids.astype(np.int32), idx, image)
+        return Observation(camera, depth.reshape(h, w), mask.reshape(h, w), points, ids, idx, image)
 
     def _rgb(self) -> np.ndarray:
         image, _ = self._renderer.render(self._scene, self._pyrender.RenderFlags.OFFSCREEN)
@@ -357,11 +357,16 @@ class Renderer:
         """Draw one view and read its buffers (:meth:`_read_ids`), and its colour image if ``rgb``."""
         if self._renderer is None:
             raise RenderError("the renderer is closed")
-        self._platform.make_current()  # the caller may have made another context current
-        self._set_camera(camera)
-        self._draw_ids()
+        self._draw(camera)
         raw, words = self._read_ids()
         return raw, words, self._rgb() if rgb else None
+
+    def _draw(self, camera: Camera) -> None:
+        """Issue ``camera``'s ids-and-depth pass in this renderer's context (the caller may have made another
+        context current)."""
+        self._platform.make_current()
+        self._set_camera(camera)
+        self._draw_ids()
 
     def render_many(self, cameras, *, rgb: bool = False) -> Iterator[Observation]:
         """Render views in turn: the same observations as :meth:`render` of each camera, faster.
@@ -382,18 +387,16 @@ class Renderer:
             raise RenderError("the renderer is closed")
         pending = None
         for camera in cameras:
-            self._platform.make_current()
-            self._set_camera(camera)
-            self._draw_ids()
+            self._draw(camera)
             drawn = self._passes
             if pending is not None:
                 yield self._observation(*pending)
                 if self._renderer is None:
                     raise RenderError("the renderer is closed")
-                self._platform.make_current()  # the caller may have made another context current
                 if self._passes != drawn:  # the caller rendered with this renderer meanwhile: draw this view again
-                    self._set_camera(camera)
-                    self._draw_ids()
+                    self._draw(camera)
+                else:
+                    self._platform.make_current()  # the caller may have made another context current
             raw, words = self._read_ids()
             pending = (camera, raw, words, self._rgb() if rgb else None)
         if pending is not None:
