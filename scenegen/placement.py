@@ -25,7 +25,7 @@ from scenegen.errors import UsageError
 from scenegen.interior import InteriorCells, OverlapProbe, interior_cells, surface_probes
 from scenegen.support import SupportSurface
 
-__all__ = ["PlacementOptions", "PlacementFailure", "Placer", "yaw_matrix"]
+__all__ = ["PlacementOptions", "PlacementFailure", "Placer", "prepare_asset", "yaw_matrix"]
 
 log = logging.getLogger(__name__)
 
@@ -62,6 +62,19 @@ class PlacementOptions:
             raise UsageError(f"lift must be >= 0, got {self.lift}")
         if self.max_attempts < 1:
             raise UsageError(f"max attempts must be >= 1, got {self.max_attempts}")
+
+
+def prepare_asset(asset: ObjectAsset, options: PlacementOptions) -> None:
+    """Build what placing ``asset`` reads and the disk cache keeps (its stable poses where ``options`` draws
+    them, its interior cells), so that the processes that place it read them instead of each building them.
+    A dataset's objects phase calls this once per object, in parallel (``scenegen.app.dataset``).
+
+    Raises:
+        MeshError: as :attr:`ObjectAsset.stable_poses`.
+    """
+    if options.orientation == "stable":
+        asset.stable_poses
+    interior_cells(asset.work_mesh)
 
 
 @dataclass

@@ -392,3 +392,22 @@ def test_a_spec_holds_option_records_and_reads_older_manifests():
         DatasetSpec(objects=("demo:mug",), placement="gaussian")
     with pytest.warns(DeprecationWarning, match="ObjectOptions"):
         assert DatasetSpec(objects=("demo:mug",), object_options={"size": 0.1}).object_options == ObjectOptions(size=0.1)
+
+
+def test_the_objects_phase_builds_what_placement_reads_once(tmp_path, monkeypatch):
+    """Each object's stable poses and interior cells are built in the objects phase, into the disk cache, so the
+    scene workers read them instead of each building them; a placement option that draws no stable pose
+    builds none."""
+    from scenegen import PlacementOptions
+    from scenegen import interior
+    from scenegen.app.dataset import _object_task
+
+    monkeypatch.setattr(interior, "_MADE", {})  # nothing this process built before
+    for source, orientation, poses in (("demo:bowl", "stable", 1), ("demo:bottle", "upright", 0)):
+        cache = tmp_path / orientation
+        monkeypatch.setenv("SCENEGEN_CACHE_DIR", str(cache))
+        spec = DatasetSpec(objects=(source,), grasps_per_object=20, placement=PlacementOptions(orientation=orientation))
+        (tmp_path / "out" / "objects").mkdir(parents=True, exist_ok=True)
+        _object_task((str(tmp_path / "out"), spec.to_json(), source))
+        assert len(list((cache / "stable_poses").glob("*.npz"))) == poses
+        assert len(list((cache / "interior_cells").glob("*.npz"))) == 1

@@ -137,6 +137,7 @@ def _object_task(job: tuple[str, dict, str]) -> dict:
     spec = DatasetSpec.from_json(spec_json)
     asset = load_asset(source, spec.object_options)  # not random_size: that has no objects phase
     path = Path(out) / "objects" / f"{_object_key(source)}.h5"
+    _prepare_placement(asset, spec)
     if asset.grasps is not None:  # an ACRONYM file brings its own
         return {"source": source, "file": None, "scale": asset.scale}
     grasps = cached_object_grasps(asset, num=spec.grasps_per_object, seed=object_grasp_seed(spec.seed, asset), gripper=panda(spec.hand))
@@ -153,6 +154,18 @@ def _object_task(job: tuple[str, dict, str]) -> dict:
         grasps.qualities[CALIBRATED] = apply_calibration(model, asset, grasps.transforms, sim_qualities=grasps.qualities.get("warp"))
     write_grasp_file(path, grasp_file_for(asset, grasps, mesh_file=source))
     return {"source": source, "file": path.relative_to(out).as_posix(), "scale": asset.scale, "sha256": file_sha256(path)}
+
+
+def _prepare_placement(asset, spec: DatasetSpec) -> None:
+    """Build, once, what every scene worker reads of the object to place it (into the disk cache). A mesh it
+    fails on is logged; the scenes that draw that object fail with the same error and are recorded."""
+    from scenegen.app.executors import data_errors
+    from scenegen.placement import prepare_asset
+
+    try:
+        prepare_asset(asset, spec.placement)
+    except data_errors() as e:
+        log.warning("object %s: %s", asset.source, e)
 
 
 def _load_object_grasps(out: Path, spec: DatasetSpec, objects: dict) -> None:
