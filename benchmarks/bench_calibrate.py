@@ -65,13 +65,19 @@ def grasp_files(sources: list[str | Path]) -> list[Path]:
 
 #: ShakeConfig fields added after the cache's key was defined: left out of the key while at their defaults, so
 #: outcomes cached before they existed stay valid.
-_LATER_FIELDS = {"rotation_pivot": None, "shake_axis": "approach", "gravity": 0.0, "torsion_length": None, "contact_normal": "hand"}
+_LATER_FIELDS = {"rotation_pivot": None, "shake_axis": "approach", "gravity": 0.0, "torsion_length": None, "contact_normal": "hand",
+                 "hand_mass": None}
+#: fields that have no effect while another is at its default: left out of the key then
+_DEPENDENT_FIELDS = {"hand_inertia": "hand_mass", "hand_drive_frequency": "hand_mass", "hand_drive_damping": "hand_mass"}
 
 
 def _cache_fields(config: ShakeConfig) -> dict:
     fields = dataclasses.asdict(config)
     if fields["contact_normal"] == "hand":  # the tilt has no effect then: keyed as before it existed
         del fields["object_normal_max_tilt"]
+    for k, on in _DEPENDENT_FIELDS.items():
+        if fields[on] == _LATER_FIELDS[on]:
+            del fields[k]
     return {k: v for k, v in fields.items() if not (k in _LATER_FIELDS and v == _LATER_FIELDS[k])}
 
 

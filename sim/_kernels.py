@@ -1,7 +1,7 @@
 """Warp kernels of the shake simulator: one thread per environment (grasp), one launch per step.
 
-Frame: the gripper's initial frame (ACRONYM convention: z approach, x closing). The hand is kinematic;
-the two fingers are velocity-controlled prismatic joints along x; the object is a free rigid body whose
+Frame: the gripper's initial frame (ACRONYM convention: z approach, x closing). The hand is kinematic
+(on its scheduled pose), or a rigid body held to that pose by a spring-damper drive (``Hand.mass`` > 0); the two fingers are velocity-controlled prismatic joints along x; the object is a free rigid body whose
 surface is a set of points. Contact: penalty normal force with damping and spring-Coulomb friction
 between object points and the hand's boxes (the palm's sharp, the fingers' with rounded edges).
 """
@@ -110,7 +110,9 @@ def _near_any(p: wp.vec3, a_lo: wp.vec3, a_hi: wp.vec3, b_lo: wp.vec3, b_hi: wp.
 @wp.struct
 class Hand:
     """The hand, gripper frame (m): palm box, finger box size (thickness, width, length) and z range,
-    the fully open finger gap, and the shake's rotation pivot (the grasp centre)."""
+    the fully open finger gap, and the shake's rotation pivot (the grasp centre). A dynamic hand: its mass
+    (kg; 0: kinematic) and moment of inertia about its origin (kg m^2), and its drive's linear stiffness (N/m)
+    and damping (N s/m) and angular stiffness (N m/rad) and damping (N m s/rad)."""
 
     palm_lo: wp.vec3
     palm_hi: wp.vec3
@@ -118,6 +120,12 @@ class Hand:
     finger_z: wp.vec2
     open_width: float
     pivot: wp.vec3
+    mass: float
+    inertia: float
+    drive_k: float
+    drive_c: float
+    drive_k_rot: float
+    drive_c_rot: float
 
 
 @wp.struct
@@ -191,7 +199,8 @@ class Cloud:
 @wp.struct
 class State:
     """Per environment (E,): the object's pose, velocity and angular velocity, the two finger positions
-    and forces, the step index, friction anchors and near-point lists (E, P), and the scan state."""
+    and forces, the step index, friction anchors and near-point lists (E, P), the scan state, and a dynamic
+    hand's pose, its origin's velocity and its angular velocity."""
 
     x: wp.array(dtype=wp.vec3)
     q: wp.array(dtype=wp.quat)
@@ -206,6 +215,10 @@ class State:
     scan_x: wp.array(dtype=wp.vec3)
     scan_q: wp.array(dtype=wp.quat)
     scan_s: wp.array(dtype=wp.vec2)
+    hand_x: wp.array(dtype=wp.vec3)
+    hand_q: wp.array(dtype=wp.quat)
+    hand_u: wp.array(dtype=wp.vec3)
+    hand_w: wp.array(dtype=wp.vec3)
 
 
 @wp.struct
@@ -445,6 +458,37 @@ def integrate(body: Body, xe: wp.vec3, qe: wp.quat, ve: wp.vec3, we: wp.vec3, fo
     return xe, qe, ve, we
 
 
+@wp.func
+def rotation_vector(q: wp.quat):
+    """The rotation vector (axis x angle, rad) of the unit quaternion ``q``, the shorter way round."""
+    v = wp.vec3(q[0], q[1], q[2])
+    c = q[3]
+    if c < 0.0:
+        v = -v
+        c = -c
+    sn = wp.length(v)
+    if sn < 1.0e-12:
+        return 2.0 * v
+    return v * (2.0 * wp.atan2(sn, c) / sn)
+
+
+@wp.func
+def drive_hand(hand: Hand, hx: wp.vec3, hq: wp.quat, hu: wp.vec3, hw: wp.vec3, tq: wp.quat, tx: wp.vec3, tv: wp.vec3, tw: wp.vec3,
+               xe: wp.vec3, force: wp.vec3, torque: wp.vec3, dt: float):
+    """One semi-implicit Euler step of a dynamic hand (origin ``hx``, rotation ``hq``, the origin's velocity
+    ``hu``, angular velocity ``hw``): the reaction of the contact ``force`` and ``torque`` (on the object, about
+    its centre of mass ``xe``), and the drive towards the scheduled pose ``tq, tx`` moving at ``tv`` (at the
+    world origin) and ``tw``. Returns the new pose and velocities."""
+    f = -force + hand.drive_k * (tx - hx) + hand.drive_c * (tv + wp.cross(tw, tx) - hu)
+    t = -(torque + wp.cross(xe - hx, force))
+    t = t + hand.drive_k_rot * rotation_vector(tq * wp.quat_inverse(hq)) + hand.drive_c_rot * (tw - hw)
+    hu = hu + f * (dt / hand.mass)
+    hw = hw + t * (dt / hand.inertia)
+    hx = hx + hu * dt
+    hq = wp.normalize(hq + wp.quat(hw[0], hw[1], hw[2], 0.0) * hq * (0.5 * dt))
+    return hx, hq, hu, hw
+
+
 @wp.kernel
 def step(hand: Hand, body: Body, contact: Contact, schedule: Schedule, cloud: Cloud, state: State, records: Records):
     """One time step of every environment (one thread each): the hand's pose, the finger drive, the contact
@@ -455,10 +499,21 @@ def step(hand: Hand, body: Body, contact: Contact, schedule: Schedule, cloud: Cl
         return
     dt = schedule.dt
     t = float(k) * dt
-    hq, hx, hv, hw = hand_pose(
+    tq, tx, tv, tw = hand_pose(
         t, float(schedule.n_shake) * dt, float(schedule.n_rot) * dt, float(schedule.n_end) * dt,
         schedule.amp, schedule.freq, schedule.rot_amp, hand.pivot, schedule.shake_axis[e],
     )
+    hq = tq
+    hx = tx
+    hv = tv
+    hw = tw
+    hu = wp.vec3(0.0, 0.0, 0.0)
+    if hand.mass > 0.0:  # a dynamic hand: where the drive and the contacts have taken it
+        hq = state.hand_q[e]
+        hx = state.hand_x[e]
+        hu = state.hand_u[e]
+        hw = state.hand_w[e]
+        hv = hu - wp.cross(hw, hx)  # the velocity of its point at the world origin, as hand_pose gives it
     s = state.fingers[e]
     ds = finger_drive(schedule, k, s, state.finger_force[e])
     xe = state.x[e]
@@ -466,6 +521,12 @@ def step(hand: Hand, body: Body, contact: Contact, schedule: Schedule, cloud: Cl
     ve = state.v[e]
     we = state.w[e]
     force, torque, fr, fl, tr, tl, collided = contact_forces(hand, body, contact, cloud, state, e, hq, hx, hv, hw, s, ds, xe, qe, ve, we, dt)
+    if hand.mass > 0.0:
+        hx, hq, hu, hw = drive_hand(hand, hx, hq, hu, hw, tq, tx, tv, tw, xe, force, torque, dt)
+        state.hand_x[e] = hx
+        state.hand_q[e] = hq
+        state.hand_u[e] = hu
+        state.hand_w[e] = hw
     if k >= schedule.n_close:
         force = force + schedule.gravity[e] * body.mass
     if k == 0 and collided != 0:
@@ -482,7 +543,12 @@ def step(hand: Hand, body: Body, contact: Contact, schedule: Schedule, cloud: Cl
     state.finger_force[e] = wp.vec2(fr, fl)
     records.touches[e] = wp.vec2(float(tr), float(tl))
     if k + 1 == schedule.n_close:
-        # the object's pose in the hand frame at the end of closing (the hand is still at rest here)
-        records.pose_closed_x[e] = xe
-        records.pose_closed_q[e] = qe
+        # the object's pose in the hand frame at the end of closing (a kinematic hand is still at rest here)
+        if hand.mass > 0.0:
+            hq_inv = wp.quat_inverse(hq)
+            records.pose_closed_x[e] = wp.quat_rotate(hq_inv, xe - hx)
+            records.pose_closed_q[e] = hq_inv * qe
+        else:
+            records.pose_closed_x[e] = xe
+            records.pose_closed_q[e] = qe
     state.step_index[e] = k + 1

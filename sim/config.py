@@ -124,6 +124,17 @@ class ShakeConfig:
         object_normal_max_tilt: with ``contact_normal="object"``, the largest angle between the object's
             surface normal and the box face's normal at which the object's is used (rad; default 60 degrees):
             a face turned further (a rim's top, a blade's edge) is pushed along the box face's normal.
+        hand_mass: None (default): the hand is kinematic, exactly on its scheduled pose. If set, the hand
+            (palm and fingers, one rigid body with its centre of mass at the hand frame's origin) is a
+            dynamic body of this mass (kg), pushed by the contacts and held to its scheduled pose by a
+            linear and an angular spring-damper drive: FleX's Grasping scene makes the gripper's base a
+            dynamic body held to its target by a fixed joint (compliance 0, damping 10) and multiplies the
+            gripper bodies' masses by 10 (the Panda's hand and fingers, 0.73 + 2 x 0.015 kg, x 10: 7.6 kg).
+        hand_inertia: with ``hand_mass``: the hand's moment of inertia about each axis through its origin
+            (kg m^2; FleX's scene sets the gripper bodies' inertia to 10 kg m^2).
+        hand_drive_frequency: with ``hand_mass``: the drive's natural frequency (Hz), linear and angular; a
+            stiff stand-in for FleX's rigid joint (compliance 0), which the time step bounds.
+        hand_drive_damping: with ``hand_mass``: the drive's damping ratio (1: critical).
     """
 
     dt: float = 1e-3
@@ -165,6 +176,10 @@ class ShakeConfig:
     torsion_length: float | None = None
     contact_normal: Literal["hand", "object"] = "object"
     object_normal_max_tilt: float = float(np.pi / 3)
+    hand_mass: float | None = None
+    hand_inertia: float = 10.0
+    hand_drive_frequency: float = 50.0
+    hand_drive_damping: float = 1.0
 
     def __post_init__(self) -> None:
         if self.squeeze not in ("until_grip", "motor"):
@@ -178,8 +193,8 @@ class ShakeConfig:
         if self.success_test not in ("touch", "opening"):
             raise ValueError(f"ShakeConfig.success_test must be 'touch' or 'opening', got {self.success_test!r}")
         for k, v in asdict(self).items():
-            if k in ("seed", "finger_tip_inset", "finger_margin", "finger_edge_radius", "squeeze", "success_test", "rotation_pivot", "shake_axis", "gravity", "torsion_length", "contact_normal") or (
-                k in ("grip_force", "contact_friction", "torsion_length") and v is None
+            if k in ("seed", "finger_tip_inset", "finger_margin", "finger_edge_radius", "squeeze", "success_test", "rotation_pivot", "shake_axis", "gravity", "torsion_length", "contact_normal", "hand_drive_damping") or (
+                k in ("grip_force", "contact_friction", "torsion_length", "hand_mass") and v is None
             ):
                 continue
             if not (v > 0):
@@ -188,6 +203,12 @@ class ShakeConfig:
             raise ValueError(f"ShakeConfig.gravity must be >= 0 (m/s^2), got {self.gravity}")
         if self.torsion_length is not None and not (np.isfinite(self.torsion_length) and self.torsion_length >= 0):
             raise ValueError(f"ShakeConfig.torsion_length must be None or >= 0 (m), got {self.torsion_length}")
+        for k in ("hand_mass", "hand_inertia", "hand_drive_frequency"):
+            v = getattr(self, k)
+            if v is not None and not np.isfinite(v):
+                raise ValueError(f"ShakeConfig.{k} must be finite, got {v}")
+        if not (np.isfinite(self.hand_drive_damping) and self.hand_drive_damping >= 0):
+            raise ValueError(f"ShakeConfig.hand_drive_damping must be >= 0, got {self.hand_drive_damping}")
         if not self.success_threshold <= 1:
             raise ValueError(f"ShakeConfig.success_threshold must be in (0, 1], got {self.success_threshold}")
         if int(self.trials) != self.trials:
@@ -222,7 +243,11 @@ class ShakeConfig:
             grip = min(self.grip_force, mass * self.max_grip_acceleration)
         k = grip / self.contact_depth
         omega = np.sqrt(k / mass)
-        return grip, k, 2.0 * self.contact_damping * mass * omega, min(self.dt, self.max_contact_phase / omega)
+        dt = min(self.dt, self.max_contact_phase / omega)
+        if self.hand_mass is not None:  # a dynamic hand: the contact between two masses, and its drive
+            reduced = mass * self.hand_mass / (mass + self.hand_mass)
+            dt = min(dt, self.max_contact_phase / np.sqrt(k / reduced), self.max_contact_phase / (2 * np.pi * self.hand_drive_frequency))
+        return grip, k, 2.0 * self.contact_damping * mass * omega, dt
 
     def close_time(self, max_aperture: float) -> float:
         """Duration of the closing phase for a gripper of ``max_aperture`` (s)."""

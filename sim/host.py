@@ -184,6 +184,13 @@ def _hand_body_contact(obj: _Object, config: ShakeConfig, gripper: Gripper, k_po
     hand.finger_z = wp.vec2(gripper.finger_z[0], gripper.finger_z[1] - config.finger_tip_inset)
     hand.open_width = float(gripper.max_aperture)
     hand.pivot = wp.vec3(0.0, 0.0, gripper.tcp_depth if config.rotation_pivot is None else config.rotation_pivot)
+    hand.mass = hand.inertia = hand.drive_k = hand.drive_c = hand.drive_k_rot = hand.drive_c_rot = 0.0
+    if config.hand_mass is not None:  # a dynamic hand on a spring-damper drive
+        omega = 2 * np.pi * config.hand_drive_frequency
+        m, inertia, zeta = float(config.hand_mass), float(config.hand_inertia), float(config.hand_drive_damping)
+        hand.mass, hand.inertia = m, inertia
+        hand.drive_k, hand.drive_c = m * omega**2, 2 * zeta * m * omega
+        hand.drive_k_rot, hand.drive_c_rot = inertia * omega**2, 2 * zeta * inertia * omega
     body = _kernels.Body()
     body.mass = float(obj.mass)
     body.inertia_body = wp.mat33(*np.asarray(obj.inertia, dtype=np.float32).reshape(-1))
@@ -229,6 +236,8 @@ def _build(obj: _Object, T_object_gripper: np.ndarray, config: ShakeConfig, grip
         "near": (env_points_wp.shape, int), "near_count": (np.full(n, -1, np.int32), int),
         "scan_x": (n, wp.vec3), "scan_q": (np.tile(np.float32([0, 0, 0, 1]), (n, 1)), wp.quat),
         "scan_s": (n, wp.vec2),
+        "hand_x": (n, wp.vec3), "hand_q": (np.tile(np.float32([0, 0, 0, 1]), (n, 1)), wp.quat),
+        "hand_u": (n, wp.vec3), "hand_w": (n, wp.vec3),
     }
     st = {k: wp.array(a, dtype=d) if isinstance(a, np.ndarray) else wp.zeros(a, dtype=d) for k, (a, d) in initial.items()}
     grip, k_point, c_point, dt = config.contact(obj.mass)
@@ -248,7 +257,7 @@ def _build(obj: _Object, T_object_gripper: np.ndarray, config: ShakeConfig, grip
     cloud.env_share = wp.array((area_per_point / config.contact_area).astype(np.float32), dtype=float)
     cloud.body_radius = radius
     state = _kernels.State()
-    for k in ("x", "q", "v", "w", "fingers", "finger_force", "step_index", "anchors", "near", "near_count", "scan_x", "scan_q", "scan_s"):
+    for k in ("x", "q", "v", "w", "fingers", "finger_force", "step_index", "anchors", "near", "near_count", "scan_x", "scan_q", "scan_s", "hand_x", "hand_q", "hand_u", "hand_w"):
         setattr(state, k, st[k])
     records = _kernels.Records()
     records.pose_closed_x, records.pose_closed_q, records.touches = st["closed_x"], st["closed_q"], st["touches"]
@@ -287,6 +296,10 @@ def _qualities(batch: _Batch, obj: _Object, config: ShakeConfig) -> dict[str, np
     """One run's quality arrays (``(N,)`` each, :data:`_RUN_KEYS`) from a simulated batch's end state."""
     st = batch.arrays
     xe, qe = st["x"].numpy(), st["q"].numpy()
+    if config.hand_mass is not None:  # a dynamic hand ends where its drive has it: the pose relative to it
+        to_hand = Rotation.from_quat(st["hand_q"].numpy()).inv()
+        xe = to_hand.apply(xe - st["hand_x"].numpy())
+        qe = (to_hand * Rotation.from_quat(qe)).as_quat()
     xc, qc = st["closed_x"].numpy(), st["closed_q"].numpy()
     tch = st["touches"].numpy()
     opening = st["fingers"].numpy().sum(axis=1)

@@ -87,6 +87,30 @@ def test_grip_in_newtons_loads_heavy_objects_more():
     assert slips["object_in_gripper"].tolist() == [0] and slips["object_motion_during_shaking_linear"][0] > 0.01
 
 
+def test_a_light_loosely_held_hand_cannot_shake_a_heavy_object_loose():
+    """``hand_mass``: the hand a dynamic body on a spring-damper drive. The 1 kg cube under a 1 N grip slips out
+    of a kinematic hand's shake, and out of FleX's heavy, stiffly held hand's (7.6 kg on a 50 Hz drive) the
+    same way; a 50 g hand on a 1 Hz drive is pushed about by the cube instead of shaking it, so it holds.
+    With the light cube the heavy hand's labels and motions are the kinematic hand's."""
+    T = _grasp(0.01)[None]
+    heavy = Body(CUBE, density=1.0 / CUBE.volume)
+    newton = dataclasses.replace(CFG, grip_force=1.0)
+    flex_hand = dict(hand_mass=7.6, hand_inertia=10.0, hand_drive_frequency=50.0)
+    kinematic = shake(heavy, T, config=newton)
+    stiff = shake(heavy, T, config=dataclasses.replace(newton, **flex_hand))
+    loose = shake(heavy, T, config=dataclasses.replace(newton, hand_mass=0.05, hand_drive_frequency=1.0))
+    for out in (kinematic, stiff, loose):
+        assert out["non_finite"].sum() == 0
+    assert kinematic["object_in_gripper"].tolist() == stiff["object_in_gripper"].tolist() == [0]
+    assert stiff["object_motion_during_shaking_linear"][0] > 0.01
+    assert loose["object_in_gripper"].tolist() == [1] and loose["object_motion_during_shaking_linear"][0] < 0.005
+    a = shake(Body(CUBE), T, config=CFG)
+    b = shake(Body(CUBE), T, config=dataclasses.replace(CFG, **flex_hand))
+    assert a["object_in_gripper"].tolist() == b["object_in_gripper"].tolist() == [1]
+    for k in ("object_motion_during_closing_linear", "object_motion_during_shaking_linear"):
+        assert b[k][0] == pytest.approx(a[k][0], abs=1e-3)
+
+
 def test_shake_axis_object_z_shakes_along_the_object_frame():
     """``shake_axis="object_z"`` translates the hand along the object frame's z axis (world vertical where the
     object stands in the world's frame) instead of the approach axis. For a top-down grasp the two are the
@@ -283,6 +307,10 @@ def test_bad_device_is_a_clear_error():
     ({"shake_axis": "world_y"}, "shake_axis must be 'approach' or 'object_z'"),
     ({"gravity": -9.81}, "gravity must be >= 0"),
     ({"torsion_length": -0.001}, "torsion_length must be None or >= 0"),
+    ({"hand_mass": 0.0}, "hand_mass must be > 0"),
+    ({"hand_mass": float("inf")}, "hand_mass must be finite"),
+    ({"hand_drive_frequency": -1.0}, "hand_drive_frequency must be > 0"),
+    ({"hand_drive_damping": -0.5}, "hand_drive_damping must be >= 0"),
 ])
 def test_config_rejects_bad_trial_settings(bad, message):
     with pytest.raises(ValueError, match=message):
