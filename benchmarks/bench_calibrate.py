@@ -66,7 +66,7 @@ def grasp_files(sources: list[str | Path]) -> list[Path]:
 #: ShakeConfig fields added after the cache's key was defined: left out of the key while at their defaults, so
 #: outcomes cached before they existed stay valid.
 _LATER_FIELDS = {"rotation_pivot": None, "shake_axis": "approach", "gravity": 0.0, "torsion_length": None, "contact_normal": "hand",
-                 "hand_mass": None}
+                 "hand_mass": None, "friction_creep_time": None}
 #: fields that have no effect while another is at its default: left out of the key then
 _DEPENDENT_FIELDS = {"hand_inertia": "hand_mass", "hand_drive_frequency": "hand_mass", "hand_drive_damping": "hand_mass"}
 

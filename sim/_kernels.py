@@ -157,6 +157,7 @@ class Contact:
     skip: float
     torsion: float
     object_normal: float
+    creep: float
 
 
 @wp.struct
@@ -408,7 +409,7 @@ def contact_forces(
             f = fn * n
             if in_contact == 0:  # one friction spring per point, on its first contact
                 in_contact = 1
-                ft, u = spring_coulomb(u, n, vt, fn, kf, cf, body.mu, dt)
+                ft, u = spring_coulomb(u * contact.creep, n, vt, fn, kf, cf, body.mu, dt)
                 f = f + ft
                 if capped and b == 1:
                     ft_r = ft_r + ft

@@ -135,6 +135,14 @@ class ShakeConfig:
         hand_drive_frequency: with ``hand_mass``: the drive's natural frequency (Hz), linear and angular; a
             stiff stand-in for FleX's rigid joint (compliance 0), which the time step bounds.
         hand_drive_damping: with ``hand_mass``: the drive's damping ratio (1: critical).
+        friction_creep_time: each contact point's static-friction spring relaxes towards zero with this time
+            constant (s), so a contact under a steady tangential load creeps at ``load / (stiffness x time)``
+            instead of sticking for good: as an iterative solver's static friction (FleX's) gives way slowly
+            under a sustained load. A patch's stiffness grows with its area, so a small patch on a curved
+            surface (a mug's body across the pads) creeps out where a flat face (a blade) barely moves. Default
+            0.3 s since 2026-12-21 (against FleX, check half, 300 grasps per file, one run: 0.800 against 0.776
+            without; fit half 0.833 against 0.832; ``docs/sim.md``, "Friction creep"); None: no creep (the
+            default until then).
     """
 
     dt: float = 1e-3
@@ -180,6 +188,7 @@ class ShakeConfig:
     hand_inertia: float = 10.0
     hand_drive_frequency: float = 50.0
     hand_drive_damping: float = 1.0
+    friction_creep_time: float | None = 0.3
 
     def __post_init__(self) -> None:
         if self.squeeze not in ("until_grip", "motor"):
@@ -194,7 +203,7 @@ class ShakeConfig:
             raise ValueError(f"ShakeConfig.success_test must be 'touch' or 'opening', got {self.success_test!r}")
         for k, v in asdict(self).items():
             if k in ("seed", "finger_tip_inset", "finger_margin", "finger_edge_radius", "squeeze", "success_test", "rotation_pivot", "shake_axis", "gravity", "torsion_length", "contact_normal", "hand_drive_damping") or (
-                k in ("grip_force", "contact_friction", "torsion_length", "hand_mass") and v is None
+                k in ("grip_force", "contact_friction", "torsion_length", "hand_mass", "friction_creep_time") and v is None
             ):
                 continue
             if not (v > 0):

@@ -172,7 +172,7 @@ def _schedule(config: ShakeConfig, gripper: Gripper, grip: float, dt: float):
     return schedule
 
 
-def _hand_body_contact(obj: _Object, config: ShakeConfig, gripper: Gripper, k_point: float, c_point: float) -> tuple:
+def _hand_body_contact(obj: _Object, config: ShakeConfig, gripper: Gripper, k_point: float, c_point: float, dt: float) -> tuple:
     """The kernel's constant structs: the hand's geometry, the object's body and the contact model."""
     import warp as wp
 
@@ -205,6 +205,7 @@ def _hand_body_contact(obj: _Object, config: ShakeConfig, gripper: Gripper, k_po
     contact.torsion = -1.0 if config.torsion_length is None else float(config.torsion_length)
     # the cosine above which the object's normal is used; -2 (never): the box face's
     contact.object_normal = float(np.cos(config.object_normal_max_tilt)) if config.contact_normal == "object" else -2.0
+    contact.creep = 1.0 if config.friction_creep_time is None else float(np.exp(-dt / config.friction_creep_time))
     return hand, body, contact
 
 
@@ -248,7 +249,7 @@ def _build(obj: _Object, T_object_gripper: np.ndarray, config: ShakeConfig, grip
     schedule.shake_axis = wp.array(axis, dtype=wp.vec3)
     # gravity along the object frame's -z at the start (world down where the object stands in the world's frame)
     schedule.gravity = wp.array((-config.gravity * T_g_o[:, :3, 2]).astype(np.float32), dtype=wp.vec3)
-    hand, body, contact = _hand_body_contact(obj, config, gripper, k_point, c_point)
+    hand, body, contact = _hand_body_contact(obj, config, gripper, k_point, c_point, dt)
     # k_point, c_point: stiffness and damping of a point that stands for the whole reference patch; each
     # environment scales them by the patch fraction its points stand for
     cloud = _kernels.Cloud()

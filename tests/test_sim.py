@@ -148,6 +148,23 @@ def test_gravity_turns_a_bar_held_off_centre_only_without_torsional_friction():
     assert turned["free"] > 0.6 and turned["patch"] < 0.3 and turned["weightless"] < 0.3
 
 
+def test_static_friction_creeps_under_a_sustained_load():
+    """``friction_creep_time``: the cube held across its faces, with gravity along the pads from the end of closing
+    and no shake. Without creep static friction holds it in place; with the default 0.3 s it creeps a little
+    (under a millimetre in the half second) and stays held; with 10 ms it slides out of the fingers."""
+    T = _grasp(0.01)[None]
+    still = dataclasses.replace(CFG, shake_amplitude=1e-9, rotation_amplitude=1e-9, shake_time=0.5, gravity=9.81)
+    assert ShakeConfig().friction_creep_time == 0.3
+    moved = {}
+    for t in (None, 0.3, 0.01):
+        out = shake(Body(CUBE), T, config=dataclasses.replace(still, friction_creep_time=t))
+        assert out["non_finite"].sum() == 0
+        moved[t] = (out["object_in_gripper"][0], out["object_motion_during_shaking_linear"][0])
+    assert moved[None][0] == 1 and moved[None][1] < 3e-4
+    assert moved[0.3][0] == 1 and 2 * moved[None][1] < moved[0.3][1] < 2e-3
+    assert moved[0.01][0] == 0 and moved[0.01][1] > 0.02
+
+
 def test_contact_constants_follow_the_grip():
     """Stiffness sinks a patch of contact_area by contact_depth under the grip; with a grip in newtons, light
     objects are squeezed at most mass * max_grip_acceleration and integrated with shorter steps, never
@@ -311,6 +328,7 @@ def test_bad_device_is_a_clear_error():
     ({"hand_mass": float("inf")}, "hand_mass must be finite"),
     ({"hand_drive_frequency": -1.0}, "hand_drive_frequency must be > 0"),
     ({"hand_drive_damping": -0.5}, "hand_drive_damping must be >= 0"),
+    ({"friction_creep_time": 0.0}, "friction_creep_time must be > 0"),
 ])
 def test_config_rejects_bad_trial_settings(bad, message):
     with pytest.raises(ValueError, match=message):
