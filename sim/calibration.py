@@ -171,9 +171,10 @@ class CalibrationModel:
             from sim.config import ShakeConfig
 
             # the contact model the outcomes came from; contact_normal was first recorded on 2026-12-20 (before it,
-            # the box faces' normals)
-            fitted = {"contact_normal": "hand", **(d.get("sim_config") or {})}
-            changed = [f"{k}={fitted.get(k)!r} (now {getattr(ShakeConfig, k)!r})" for k in ("contact_normal", "squeeze", "grip_force")
+            # the box faces' normals), friction_creep_time on 2026-12-21 (before it, no creep)
+            fitted = {"contact_normal": "hand", "friction_creep_time": None, **(d.get("sim_config") or {})}
+            changed = [f"{k}={fitted.get(k)!r} (now {getattr(ShakeConfig, k)!r})"
+                       for k in ("contact_normal", "squeeze", "grip_force", "friction_creep_time")
                        if fitted.get(k) != getattr(ShakeConfig, k)]
             if changed:
                 raise CalibrationError(

@@ -236,8 +236,9 @@ class ShakeConfig:
 
         The rest (the fingers' ratchet, no gravity) is the same in every configuration; ACRONYM's success test
         (the object touches both fingers) stays. Against FleX's labels (one run, 50 grasps per file, one session's
-        run): fit half 0.822 against the defaults' 0.787, check half 0.734 against 0.721, at about a thirteenth of
-        the defaults' speed (5.9 against 79 grasps/s there): a preset, not the default. ``overrides`` replace
+        run; measured before the contact normals and the friction creep, which it takes from the defaults): fit half
+        0.822 against the defaults' 0.787, check half 0.734 against 0.721, at about a thirteenth of the defaults'
+        speed (5.9 against 79 grasps/s there): a preset, not the default. ``overrides`` replace
         fields (e.g. ``trials=1``)."""
         fields = dict(close_speed=0.02, squeeze="motor", grip_force=10.0, shake_amplitude=0.02, shake_frequency=1.0,
                       shake_time=3.0, rotation_amplitude=float(np.pi / 16), rotation_pivot=0.0)

@@ -123,6 +123,9 @@ def test_model_file_round_trips_and_refuses_damage(tmp_path):
          "contact_normal='hand'.*fit it again"),
         (json.dumps({**d, "sim_inputs": ["success_fraction"],
                      "sim_config": {"contact_normal": "object", "squeeze": "until_grip", "grip_force": None}}), "squeeze='until_grip'"),
+        # fitted on the outcomes of the simulator before its friction creep (none recorded)
+        (json.dumps({**d, "sim_inputs": ["success_fraction"],
+                     "sim_config": {"contact_normal": "object", "squeeze": "motor", "grip_force": 1.0}}), "friction_creep_time=None"),
     ]:
         bad.write_text(text)
         with pytest.raises(CalibrationError, match=words) as e:
