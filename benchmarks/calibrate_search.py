@@ -44,6 +44,11 @@ def space(trial) -> dict:
     c["contact_normal"] = trial.suggest_categorical("contact_normal", ["hand", "object"])
     if c["contact_normal"] == "object":
         c["object_normal_max_tilt"] = trial.suggest_float("object_normal_max_tilt", 0.5, 1.4)
+    # friction creep (since the 260th candidate; the 259 before it were measured without, and replay as "none")
+    if trial.suggest_categorical("creep", ["none", "on"]) == "on":
+        c["friction_creep_time"] = trial.suggest_float("friction_creep_time", 0.05, 2.0, log=True)
+    else:
+        c["friction_creep_time"] = None  # not the default since the eighth session, so explicit
     if trial.suggest_categorical("pivot", ["grasp_centre", "hand_origin"]) == "hand_origin":
         c["rotation_pivot"] = 0.0  # FleX's Grasping scene: the hand's base joint turns about its own origin
     if trial.suggest_categorical("grip", ["newtons", "per_kg"]) == "newtons":
@@ -94,11 +99,11 @@ def main() -> None:
     log = Path(args.log)
     done = [json.loads(line) for line in log.read_text().splitlines() if line.strip()] if log.exists() else []
     for r in done:  # replay: the sampler learns from what was already measured
-        params = {"contact_normal": "hand", **r["params"]}  # logged before the contact normal was searched
+        params = {"contact_normal": "hand", "creep": "none", **r["params"]}  # logged before these were searched
         study.add_trial(optuna.trial.create_trial(params=params, distributions=_distributions(params), value=r["objective"]))
-    logged = [r["params"] for r in done]
+    logged = [{"creep": "none", **r["params"]} for r in done]
     for r in sorted(done, key=lambda r: r["objective"], reverse=True)[: args.enqueue_object]:
-        params = {**r["params"], "contact_normal": "object", "object_normal_max_tilt": 1.0471975511965976}
+        params = {"creep": "none", **r["params"], "contact_normal": "object", "object_normal_max_tilt": 1.0471975511965976}
         if params not in logged:
             study.enqueue_trial(params)
             logged.append(params)
@@ -148,6 +153,8 @@ def _distributions(params: dict) -> dict:
         "grip_acceleration": D.FloatDistribution(10.0, 300.0, log=True),
         "contact_normal": D.CategoricalDistribution(["hand", "object"]),
         "object_normal_max_tilt": D.FloatDistribution(0.5, 1.4),
+        "creep": D.CategoricalDistribution(["none", "on"]),
+        "friction_creep_time": D.FloatDistribution(0.05, 2.0, log=True),
     }
     return {k: table[k] for k in params}
 
