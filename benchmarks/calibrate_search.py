@@ -93,6 +93,9 @@ def main() -> None:
                    help="first measure the K best logged candidates again with the object's normals (contact_normal='object', "
                         "60 degrees), unless the log has them: the replayed candidates all used the box faces' normals, so the "
                         "sampler has no measurement of the object's")
+    p.add_argument("--enqueue-creep", type=int, default=0, metavar="K",
+                   help="first measure the K best logged candidates again with the friction creep on (0.3 s), unless the log "
+                        "has them: the replayed candidates were all measured without it")
     args = p.parse_args()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = optuna.create_study(direction="maximize", sampler=optuna.samplers.TPESampler(seed=args.seed))
@@ -102,8 +105,11 @@ def main() -> None:
         params = {"contact_normal": "hand", "creep": "none", **r["params"]}  # logged before these were searched
         study.add_trial(optuna.trial.create_trial(params=params, distributions=_distributions(params), value=r["objective"]))
     logged = [{"creep": "none", **r["params"]} for r in done]
-    for r in sorted(done, key=lambda r: r["objective"], reverse=True)[: args.enqueue_object]:
-        params = {"creep": "none", **r["params"], "contact_normal": "object", "object_normal_max_tilt": 1.0471975511965976}
+    best = sorted(done, key=lambda r: r["objective"], reverse=True)
+    again = [{"creep": "none", **r["params"], "contact_normal": "object", "object_normal_max_tilt": 1.0471975511965976}
+             for r in best[: args.enqueue_object]]
+    again += [{**r["params"], "creep": "on", "friction_creep_time": 0.3} for r in best[: args.enqueue_creep]]
+    for params in again:
         if params not in logged:
             study.enqueue_trial(params)
             logged.append(params)
