@@ -67,14 +67,14 @@ def grasp_files(sources: list[str | Path]) -> list[Path]:
 #: outcomes cached before they existed stay valid.
 _LATER_FIELDS = {"rotation_pivot": None, "shake_axis": "approach", "gravity": 0.0, "torsion_length": None, "contact_normal": "hand",
                  "hand_mass": None, "friction_creep_time": None}
-#: fields that have no effect while another is at its default: left out of the key then
-_DEPENDENT_FIELDS = {"hand_inertia": "hand_mass", "hand_drive_frequency": "hand_mass", "hand_drive_damping": "hand_mass"}
+#: fields that have no effect while another is at its value above: left out of the key then (the tilt keyed as
+#: before it existed)
+_DEPENDENT_FIELDS = {"object_normal_max_tilt": "contact_normal", "hand_inertia": "hand_mass", "hand_drive_frequency": "hand_mass",
+                     "hand_drive_damping": "hand_mass"}
 
 
 def _cache_fields(config: ShakeConfig) -> dict:
     fields = dataclasses.asdict(config)
-    if fields["contact_normal"] == "hand":  # the tilt has no effect then: keyed as before it existed
-        del fields["object_normal_max_tilt"]
     for k, on in _DEPENDENT_FIELDS.items():
         if fields[on] == _LATER_FIELDS[on]:
             del fields[k]

@@ -302,7 +302,7 @@ def _piece_tables(piece: trimesh.Trimesh, planes: np.ndarray, lo: np.ndarray, hi
     return cached_arrays("hand_pieces", 1, inputs, build)
 
 
-def _hand_arrays(pieces: Sequence[trimesh.Trimesh], solid: bool, lo: np.ndarray, hi: np.ndarray) -> dict[str, np.ndarray]:
+def _hand_arrays(pieces: Sequence[trimesh.Trimesh], solid: bool) -> dict[str, np.ndarray]:
     """A hand's kernel input (:mod:`labels.hand_status`'s names): its pieces' boxes, a ball around them, their
     triangle trees, face planes and per-piece tables (:func:`_piece_tables`); built once per machine and hand
     geometry (:func:`labels.diskcache.cached_arrays`, one entry keyed by every piece's vertices and faces), so a
@@ -310,6 +310,8 @@ def _hand_arrays(pieces: Sequence[trimesh.Trimesh], solid: bool, lo: np.ndarray,
     from labels.diskcache import cached_arrays
 
     def build() -> dict[str, np.ndarray]:
+        lo = np.array([p.bounds[0] for p in pieces], dtype=np.float64)
+        hi = np.array([p.bounds[1] for p in pieces], dtype=np.float64)
         centres, halves = (lo + hi) / 2, (hi - lo) / 2
         # a ball around the whole hand (the centre of its bounds, out to the farthest box corner)
         c = (lo.min(axis=0) + hi.max(axis=0)) / 2
@@ -352,10 +354,8 @@ class _Hand:
         self.solid = solid
         #: identifies the hand's geometry (a culling worker keeps its struct under it)
         self.key = key
-        lo = np.array([p.bounds[0] for p in self.pieces], dtype=np.float64)
-        hi = np.array([p.bounds[1] for p in self.pieces], dtype=np.float64)
-        self.centres, self.halves = (lo + hi) / 2, (hi - lo) / 2
-        self.arrays = _hand_arrays(self.pieces, solid, lo, hi)
+        self.arrays = _hand_arrays(self.pieces, solid)
+        self.centres, self.halves = self.arrays["centre"], self.arrays["half"]  # (P, 3) each, gripper frame
         self._structs: dict = {}
         self._fcl: list | None = None
 
