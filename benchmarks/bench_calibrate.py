@@ -46,6 +46,7 @@ from scenegen.app.calibrate import category_of, split_half
 from scenegen.errors import MeshError
 from sim import ShakeConfig, agreement, shake
 from sim.calibration import SIM_INPUTS, fit_calibration, model_inputs
+from sim.config import ADDED_FIELDS
 
 DEFAULT_SOURCES = [ROOT.parent / "shared" / "flex" / "grasps", ROOT.parent / "shared" / "acronym" / "grasps"]
 
@@ -63,10 +64,9 @@ def grasp_files(sources: list[str | Path]) -> list[Path]:
     return out
 
 
-#: ShakeConfig fields added after the cache's key was defined: left out of the key while at their defaults, so
-#: outcomes cached before they existed stay valid.
-_LATER_FIELDS = {"rotation_pivot": None, "shake_axis": "approach", "gravity": 0.0, "torsion_length": None, "contact_normal": "hand",
-                 "hand_mass": None, "friction_creep_time": None}
+#: ShakeConfig fields added after the cache's key was defined: left out of the key while at the value that stood for
+#: them before (``sim.config.ADDED_FIELDS``), so outcomes cached before they existed stay valid.
+_LATER_FIELDS = ADDED_FIELDS
 #: fields that have no effect while another is at its value above: left out of the key then (the tilt keyed as
 #: before it existed)
 _DEPENDENT_FIELDS = {"object_normal_max_tilt": "contact_normal", "hand_inertia": "hand_mass", "hand_drive_frequency": "hand_mass",

@@ -51,6 +51,10 @@ def space(trial) -> dict:
         c["friction_creep_time"] = None  # not the default since the eighth session, so explicit
     if trial.suggest_categorical("pivot", ["grasp_centre", "hand_origin"]) == "hand_origin":
         c["rotation_pivot"] = 0.0  # FleX's Grasping scene: the hand's base joint turns about its own origin
+    else:
+        c["rotation_pivot"] = None  # not the default since the ninth session, so explicit
+    # not searched: held where every logged candidate was measured (the default until the ninth session)
+    c["close_margin"] = 1.25
     if trial.suggest_categorical("grip", ["newtons", "per_kg"]) == "newtons":
         c["grip_force"] = trial.suggest_float("grip_force", 0.3, 10.0, log=True)
         c["max_grip_acceleration"] = trial.suggest_float("max_grip_acceleration", 100.0, 1000.0, log=True)

@@ -168,14 +168,15 @@ class CalibrationModel:
         if bad:
             raise CalibrationError(f"{path}: unknown simulator inputs {bad}")
         if d.get("sim_inputs"):
-            from sim.config import ShakeConfig
+            from dataclasses import asdict
 
-            # the contact model the outcomes came from; contact_normal was first recorded on 2026-12-20 (before it,
-            # the box faces' normals), friction_creep_time on 2026-12-21 (before it, no creep)
-            fitted = {"contact_normal": "hand", "friction_creep_time": None, **(d.get("sim_config") or {})}
-            changed = [f"{k}={fitted.get(k)!r} (now {getattr(ShakeConfig, k)!r})"
-                       for k in ("contact_normal", "squeeze", "grip_force", "friction_creep_time")
-                       if fitted.get(k) != getattr(ShakeConfig, k)]
+            from sim.config import ADDED_FIELDS, ShakeConfig
+
+            # the protocol the outcomes came from (a field the record predates: the value it stood for); the vote's
+            # settings and the speed-only ones may differ
+            fitted = {**ADDED_FIELDS, **(d.get("sim_config") or {})}
+            changed = [f"{k}={fitted[k]!r} (now {v!r})" for k, v in asdict(ShakeConfig()).items()
+                       if k in fitted and k not in _VOTE_FIELDS and fitted[k] != v]
             if changed:
                 raise CalibrationError(
                     f"{path}: fitted on the outcomes of a simulator with {', '.join(changed)}, whose outcomes differ "
@@ -200,6 +201,10 @@ class CalibrationModel:
                 raise CalibrationError(f"{path}: calibration model's booster is damaged ({e})") from None
             raise
         return model
+
+
+#: ShakeConfig fields of the vote and of speed alone, which a model's simulator inputs may differ in
+_VOTE_FIELDS = ("trials", "success_threshold", "trial_position_sigma", "trial_rotation_sigma", "seed", "skip_distance")
 
 
 def _threads() -> int:

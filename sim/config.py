@@ -7,7 +7,12 @@ from typing import Literal
 
 import numpy as np
 
-__all__ = ["ShakeConfig"]
+__all__ = ["ADDED_FIELDS", "ShakeConfig"]
+
+#: ``ShakeConfig`` fields added after configurations began to be recorded (calibration models' ``sim_config``,
+#: the benchmarks' caches), each with the value that a record made before the field existed stands for
+ADDED_FIELDS = {"rotation_pivot": None, "shake_axis": "approach", "gravity": 0.0, "torsion_length": None, "contact_normal": "hand",
+                "hand_mass": None, "friction_creep_time": None}
 
 
 @dataclass(frozen=True)
@@ -16,16 +21,24 @@ class ShakeConfig:
 
     The schedule: closing for ``close_margin * (max_aperture / 2) / close_speed`` (time for a finger to
     close fully, with a margin), ``settle_time`` holding still, ``shake_time`` of oscillation along the
-    approach axis (gripper z), then ``shake_time`` of rotation about the axis through the grasp centre
-    parallel to the finger joints (gripper x).
+    approach axis (gripper z), then ``shake_time`` of rotation about an axis parallel to the finger joints
+    (gripper x) through the hand's origin (``rotation_pivot``). The finger drive stays on throughout
+    (``squeeze``).
 
     Attributes:
         dt: the longest time step (s); stiff contacts on light objects take shorter ones
             (``max_contact_phase``).
-        close_margin: closing lasts this many times the time a finger needs to close fully.
+        close_margin: closing lasts this many times the time a finger needs to close fully (default 1.0
+            since 2026-12-21, 1.25 before: the drive stays on after closing, so a finger still short of a
+            thin object goes on closing).
         settle_time: hold after closing, before the shake (s).
         shake_time: duration of each of the two shake phases (s).
-        close_speed: finger speed of the velocity controller while closing (m/s, per finger).
+        close_speed: finger speed of the velocity controller while closing (m/s, per finger). Default 0.05 since
+            2026-12-21 (0.2 before; FleX's Grasping scene: 0.02): closing slowly, the first finger pushes the
+            object across and the squeeze builds while the friction creeps, so the object slides and turns while
+            closing as much as FleX's do (median 0.28 rad and 18 mm on the fit half, FleX 0.33 rad and 21 mm;
+            at 0.2 m/s 0.21 rad and 11 mm), and a grasp the squeeze pushes out is lost (``docs/sim.md``, "Slow
+            closing and FleX's gentle shake").
         grip_acceleration: with ``grip_force`` None, a finger's grip is ``mass * grip_acceleration`` (N per
             kg): the grip scales with the object's mass (the default until 2026-12-20, with 30 m/s^2).
         grip_force: the grip in newtons (default 1 N since 2026-12-20), the same for every object, as a real
@@ -43,10 +56,13 @@ class ShakeConfig:
             grows with the grip.
         shake_amplitude: peak amplitude of the translation along the approach axis (m): the hand follows
             ``amplitude * sin(2 pi f s) * sin^2(pi s / shake_time)``, so it starts and ends each phase at
-            rest (no jolt, whatever the frequency).
+            rest (no jolt, whatever the frequency). Default 5 mm at 2 Hz since 2026-12-21 (3 cm at 3 Hz
+            before): FleX's shake's peak acceleration, 0.79 m/s^2 (its +-2 cm at 1 Hz), in a quarter of its
+            time; a shake this gentle loosens little (``docs/sim.md``).
         shake_frequency: frequency of both shake motions (Hz).
         rotation_amplitude: peak amplitude of the rotation about the finger-joint axis (rad), with the
-            same window.
+            same window. Default 0.049 rad (about pi/64) at 2 Hz since 2026-12-21 (0.5 rad at 3 Hz before): FleX's
+            peak angular acceleration, 7.7 rad/s^2 (its +-pi/16 at 1 Hz).
         contact_depth: penetration (m) at which a contact patch of ``contact_area`` carries the grip force
             (the default gives a contact frequency of 400 rad/s at the default grip acceleration):
             each surface point carries stiffness ``grip / contact_depth * a / contact_area`` (``grip`` the
@@ -101,9 +117,10 @@ class ShakeConfig:
         contact_friction: if set, the Coulomb coefficient of every finger and palm contact instead of the
             object's friction (FleX's scene: 1.0 on the object, 7.0 on the gripper's shapes).
         rotation_pivot: where the rotation phase's axis (parallel to gripper x) crosses the approach axis,
-            as a distance from the hand frame's origin along it (m); None (default): the grasp centre
-            (``Gripper.tcp_depth``). FleX's Grasping scene rotates the hand's base joint about its own
-            origin (0), so the object swings on an arc about an axis behind the palm.
+            as a distance from the hand frame's origin along it (m); None: the grasp centre
+            (``Gripper.tcp_depth``, the default until 2026-12-21). Default 0 since then: FleX's Grasping scene
+            rotates the hand's base joint about its own origin, so the object swings on an arc about an axis
+            behind the palm.
         shake_axis: the translation phase's direction: ``"approach"`` (default, ACRONYM's paper: along the
             gripper's approach axis) or ``"object_z"``: along the object frame's z axis, world vertical where
             the object stands in the world's frame (FleX's Grasping scene shakes along world vertical).
@@ -140,22 +157,24 @@ class ShakeConfig:
             instead of sticking for good: as an iterative solver's static friction (FleX's) gives way slowly
             under a sustained load. A patch's stiffness grows with its area, so a small patch on a curved
             surface (a mug's body across the pads) creeps out where a flat face (a blade) barely moves. Default
-            0.3 s since 2026-12-21 (against FleX, check half, 300 grasps per file, one run: 0.800 against 0.776
-            without; fit half 0.833 against 0.832; ``docs/sim.md``, "Friction creep"); None: no creep (the
-            default until then).
+            0.1 s since the ninth session (2026-12-21), with the slow closing and the gentle shake: the squeeze held
+            for 1.85 s then loses about as many grasps as FleX's 8 s do (against FleX, check half, 300 grasps per
+            file, one run: 0.820 against the eighth session's 0.800; ``docs/sim.md``, "Slow closing and FleX's
+            gentle shake"); 0.3 s with the fast closing and brisk shake before it (0.800 against 0.776 without
+            creep; "Friction creep"); None: no creep (the default until the eighth session).
     """
 
     dt: float = 1e-3
-    close_margin: float = 1.25
+    close_margin: float = 1.0
     settle_time: float = 0.05
     shake_time: float = 0.5
-    close_speed: float = 0.2
+    close_speed: float = 0.05
     grip_acceleration: float = 30.0
     grip_force: float | None = 1.0
     max_grip_acceleration: float = 1000.0
-    shake_amplitude: float = 0.03
-    shake_frequency: float = 3.0
-    rotation_amplitude: float = 0.5
+    shake_amplitude: float = 0.005
+    shake_frequency: float = 2.0
+    rotation_amplitude: float = 0.049
     contact_depth: float = 1.875e-4
     contact_area: float = 1e-3
     max_contact_phase: float = 0.4
@@ -178,7 +197,7 @@ class ShakeConfig:
     success_test: Literal["touch", "opening"] = "touch"
     success_min_opening: float = 0.001
     contact_friction: float | None = None
-    rotation_pivot: float | None = None
+    rotation_pivot: float | None = 0.0
     shake_axis: Literal["approach", "object_z"] = "approach"
     gravity: float = 0.0
     torsion_length: float | None = None
@@ -188,7 +207,7 @@ class ShakeConfig:
     hand_inertia: float = 10.0
     hand_drive_frequency: float = 50.0
     hand_drive_damping: float = 1.0
-    friction_creep_time: float | None = 0.3
+    friction_creep_time: float | None = 0.1
 
     def __post_init__(self) -> None:
         if self.squeeze not in ("until_grip", "motor"):

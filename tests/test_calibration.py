@@ -4,6 +4,7 @@ agree with FleX on objects never fitted on (the FleX calibration set in ../share
 from __future__ import annotations
 
 import json
+from dataclasses import asdict
 import subprocess
 import sys
 from pathlib import Path
@@ -14,6 +15,7 @@ import trimesh
 
 from labels import panda, read_grasp_file
 from labels.features import FEATURE_NAMES, grasp_features
+from sim import ShakeConfig
 
 FLEX = Path(__file__).resolve().parents[2] / "shared" / "flex"
 
@@ -126,6 +128,9 @@ def test_model_file_round_trips_and_refuses_damage(tmp_path):
         # fitted on the outcomes of the simulator before its friction creep (none recorded)
         (json.dumps({**d, "sim_inputs": ["success_fraction"],
                      "sim_config": {"contact_normal": "object", "squeeze": "motor", "grip_force": 1.0}}), "friction_creep_time=None"),
+        # fitted on the outcomes of the protocol before 2026-12-21 (fast closing, brisk shake, 0.3 s of creep)
+        (json.dumps({**d, "sim_inputs": ["success_fraction"], "sim_config": {**asdict(ShakeConfig()), "close_speed": 0.2,
+                     "friction_creep_time": 0.3, "trials": 3}}), r"close_speed=0\.2 \(now 0\.05\), friction_creep_time=0\.3"),
     ]:
         bad.write_text(text)
         with pytest.raises(CalibrationError, match=words) as e:

@@ -10,8 +10,11 @@ from labels import panda  # noqa: E402
 from sim import ShakeConfig, shake  # noqa: E402
 
 # the physics tests' reference: single runs, a mass-scaled grip that stops once reached (the defaults until
-# 2026-12-20; tests of the drive kept on and of grips in newtons say so)
-CFG = ShakeConfig(cloud_points=6000, points=512, trials=1, squeeze="until_grip", grip_force=None)
+# 2026-12-20; tests of the drive kept on and of grips in newtons say so), the fast closing and the brisk shake
+# about the grasp centre with 0.3 s of creep (the defaults until 2026-12-21; the default protocol's own test says so)
+OLD_SCHEDULE = dict(close_speed=0.2, close_margin=1.25, shake_amplitude=0.03, shake_frequency=3.0, rotation_amplitude=0.5,
+                    rotation_pivot=None, friction_creep_time=0.3)
+CFG = ShakeConfig(cloud_points=6000, points=512, trials=1, squeeze="until_grip", grip_force=None, **OLD_SCHEDULE)
 
 
 @dataclasses.dataclass
@@ -150,11 +153,10 @@ def test_gravity_turns_a_bar_held_off_centre_only_without_torsional_friction():
 
 def test_static_friction_creeps_under_a_sustained_load():
     """``friction_creep_time``: the cube held across its faces, with gravity along the pads from the end of closing
-    and no shake. Without creep static friction holds it in place; with the default 0.3 s it creeps a little
-    (under a millimetre in the half second) and stays held; with 10 ms it slides out of the fingers."""
+    and no shake. Without creep static friction holds it in place; with 0.3 s it creeps a little (under a
+    millimetre in the half second) and stays held; with 10 ms it slides out of the fingers."""
     T = _grasp(0.01)[None]
     still = dataclasses.replace(CFG, shake_amplitude=1e-9, rotation_amplitude=1e-9, shake_time=0.5, gravity=9.81)
-    assert ShakeConfig().friction_creep_time == 0.3
     moved = {}
     for t in (None, 0.3, 0.01):
         out = shake(Body(CUBE), T, config=dataclasses.replace(still, friction_creep_time=t))
@@ -419,3 +421,29 @@ def test_a_squeezed_wedge_squirts_out_along_its_faces_normals():
     assert held["slick"][1] > 0.01, held  # squirted along the pads while closing (then caught narrower down)
     for name in ("rough", "slick, pads' normals", "steep"):
         assert held[name][0] == 1 and held[name][1] < 0.001, (name, held)
+
+
+def test_the_default_protocol_squeezes_out_a_grasp_held_at_the_fingertips_edge():
+    """The default protocol (since 2026-12-21: slow closing at 0.05 m/s, the drive on at 1 N, static friction that
+    creeps in 0.1 s, FleX's gentle shake): a cylinder across the pads whose widest line lies 6 mm inside the
+    fingertips is held in place; one whose widest line lies at the fingertips' rounded edge is pushed out past the
+    tips by the squeeze while the fingers close (FleX's grasps move and turn while closing as well) and is lost.
+    Without the creep static friction holds that one in place; with the fast closing and brisk shake before it
+    barely moves while closing."""
+    cyl = trimesh.creation.cylinder(radius=0.025, height=0.04, sections=96)
+    cyl.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))  # axis along the pads' width
+    tip = panda().finger_z[1] - panda().tcp_depth  # the fingertips lie this far beyond the grasp centre
+    inside, at_tip = _grasp(tip - 0.006)[None], _grasp(tip)[None]  # the cylinder's axis at object z = 0
+    default = ShakeConfig(cloud_points=6000, points=512)
+    assert default.close_speed == 0.05 and default.friction_creep_time == 0.1 and default.rotation_pivot == 0.0
+    out = {}
+    for name, T, cfg in (("inside", inside, default), ("at the tip", at_tip, default),
+                         ("no creep", at_tip, dataclasses.replace(default, friction_creep_time=None)),
+                         ("before", at_tip, dataclasses.replace(default, **OLD_SCHEDULE))):
+        o = shake(Body(cyl), T, config=cfg)
+        assert o["started_in_collision"].tolist() == [0] and o["non_finite"].sum() == 0
+        out[name] = (int(o["object_in_gripper"][0]), float(o["object_motion_during_closing_linear"][0]))
+    assert out["inside"][0] == 1 and out["inside"][1] < 0.001, out
+    assert out["at the tip"][0] == 0 and out["at the tip"][1] > 0.008, out
+    assert out["no creep"][0] == 1 and out["no creep"][1] < 0.003, out
+    assert out["before"][1] < 0.004, out
