@@ -158,6 +158,7 @@ class Contact:
     torsion: float
     object_normal: float
     creep: float
+    creep_power: float
 
 
 @wp.struct
@@ -409,7 +410,11 @@ def contact_forces(
             f = fn * n
             if in_contact == 0:  # one friction spring per point, on its first contact
                 in_contact = 1
-                ft, u = spring_coulomb(u * contact.creep, n, vt, fn, kf, cf, body.mu, dt)
+                relax = contact.creep
+                if contact.creep_power > 0.0 and relax < 1.0:  # the creep grows with the load's share of the cone
+                    load = wp.min(kf * wp.length(u) / wp.max(body.mu * fn, 1.0e-12), 1.0)
+                    relax = wp.exp(wp.log(relax) * wp.pow(load, contact.creep_power))
+                ft, u = spring_coulomb(u * relax, n, vt, fn, kf, cf, body.mu, dt)
                 f = f + ft
                 if capped and b == 1:
                     ft_r = ft_r + ft

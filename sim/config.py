@@ -12,7 +12,7 @@ __all__ = ["ADDED_FIELDS", "ShakeConfig"]
 #: ``ShakeConfig`` fields added after configurations began to be recorded (calibration models' ``sim_config``,
 #: the benchmarks' caches), each with the value that a record made before the field existed stands for
 ADDED_FIELDS = {"rotation_pivot": None, "shake_axis": "approach", "gravity": 0.0, "torsion_length": None, "contact_normal": "hand",
-                "hand_mass": None, "friction_creep_time": None}
+                "hand_mass": None, "friction_creep_time": None, "friction_creep_power": 0.0}
 
 
 @dataclass(frozen=True)
@@ -162,6 +162,13 @@ class ShakeConfig:
             file, one run: 0.820 against the eighth session's 0.800; ``docs/sim.md``, "Slow closing and FleX's
             gentle shake"); 0.3 s with the fast closing and brisk shake before it (0.800 against 0.776 without
             creep; "Friction creep"); None: no creep (the default until the eighth session).
+        friction_creep_power: if > 0, the creep's rate grows with the load's share of the friction cone, ``s =
+            |spring force| / (mu f_n)``, as ``s ** power``: each step the spring relaxes by ``exp(-dt / time * s **
+            power)``, so a contact loaded near its cone (a curved surface squeezed off its widest line) creeps out
+            fast and one loaded lightly (a blade held on its edges, where nothing pushes sideways until it tilts)
+            holds. 0 (default): the same rate at any load. With 2 and 0.02 s: fit half 0.864 against the default's
+            0.862, check half 0.820 against 0.820 with the knives 0.922 against 0.909, but the calibrated labels on
+            its outcomes 0.846 against 0.852 (300 grasps per file; ``docs/sim.md``): an option.
     """
 
     dt: float = 1e-3
@@ -208,6 +215,7 @@ class ShakeConfig:
     hand_drive_frequency: float = 50.0
     hand_drive_damping: float = 1.0
     friction_creep_time: float | None = 0.1
+    friction_creep_power: float = 0.0
 
     def __post_init__(self) -> None:
         if self.squeeze not in ("until_grip", "motor"):
@@ -221,7 +229,7 @@ class ShakeConfig:
         if self.success_test not in ("touch", "opening"):
             raise ValueError(f"ShakeConfig.success_test must be 'touch' or 'opening', got {self.success_test!r}")
         for k, v in asdict(self).items():
-            if k in ("seed", "finger_tip_inset", "finger_margin", "finger_edge_radius", "squeeze", "success_test", "rotation_pivot", "shake_axis", "gravity", "torsion_length", "contact_normal", "hand_drive_damping") or (
+            if k in ("seed", "finger_tip_inset", "finger_margin", "finger_edge_radius", "squeeze", "success_test", "rotation_pivot", "shake_axis", "gravity", "torsion_length", "contact_normal", "hand_drive_damping", "friction_creep_power") or (
                 k in ("grip_force", "contact_friction", "torsion_length", "hand_mass", "friction_creep_time") and v is None
             ):
                 continue
@@ -231,6 +239,8 @@ class ShakeConfig:
             raise ValueError(f"ShakeConfig.gravity must be >= 0 (m/s^2), got {self.gravity}")
         if self.torsion_length is not None and not (np.isfinite(self.torsion_length) and self.torsion_length >= 0):
             raise ValueError(f"ShakeConfig.torsion_length must be None or >= 0 (m), got {self.torsion_length}")
+        if not (np.isfinite(self.friction_creep_power) and self.friction_creep_power >= 0):
+            raise ValueError(f"ShakeConfig.friction_creep_power must be >= 0, got {self.friction_creep_power}")
         for k in ("hand_mass", "hand_inertia", "hand_drive_frequency"):
             v = getattr(self, k)
             if v is not None and not np.isfinite(v):

@@ -206,6 +206,7 @@ def _hand_body_contact(obj: _Object, config: ShakeConfig, gripper: Gripper, k_po
     # the cosine above which the object's normal is used; -2 (never): the box face's
     contact.object_normal = float(np.cos(config.object_normal_max_tilt)) if config.contact_normal == "object" else -2.0
     contact.creep = 1.0 if config.friction_creep_time is None else float(np.exp(-dt / config.friction_creep_time))
+    contact.creep_power = float(config.friction_creep_power)
     return hand, body, contact
 
 

@@ -13,7 +13,7 @@ from sim import ShakeConfig, shake  # noqa: E402
 # 2026-12-20; tests of the drive kept on and of grips in newtons say so), the fast closing and the brisk shake
 # about the grasp centre with 0.3 s of creep (the defaults until 2026-12-21; the default protocol's own test says so)
 OLD_SCHEDULE = dict(close_speed=0.2, close_margin=1.25, shake_amplitude=0.03, shake_frequency=3.0, rotation_amplitude=0.5,
-                    rotation_pivot=None, friction_creep_time=0.3)
+                    rotation_pivot=None, friction_creep_time=0.3, friction_creep_power=0.0)
 CFG = ShakeConfig(cloud_points=6000, points=512, trials=1, squeeze="until_grip", grip_force=None, **OLD_SCHEDULE)
 
 
@@ -154,7 +154,8 @@ def test_gravity_turns_a_bar_held_off_centre_only_without_torsional_friction():
 def test_static_friction_creeps_under_a_sustained_load():
     """``friction_creep_time``: the cube held across its faces, with gravity along the pads from the end of closing
     and no shake. Without creep static friction holds it in place; with 0.3 s it creeps a little (under a
-    millimetre in the half second) and stays held; with 10 ms it slides out of the fingers."""
+    millimetre in the half second) and stays held; with 10 ms it slides out of the fingers, unless the creep
+    grows with the load's share of the friction cone (``friction_creep_power``) and that share is small."""
     T = _grasp(0.01)[None]
     still = dataclasses.replace(CFG, shake_amplitude=1e-9, rotation_amplitude=1e-9, shake_time=0.5, gravity=9.81)
     moved = {}
@@ -165,6 +166,10 @@ def test_static_friction_creeps_under_a_sustained_load():
     assert moved[None][0] == 1 and moved[None][1] < 3e-4
     assert moved[0.3][0] == 1 and 2 * moved[None][1] < moved[0.3][1] < 2e-3
     assert moved[0.01][0] == 0 and moved[0.01][1] > 0.02
+    # friction_creep_power 2: the rate scales with the square of the load's share of the cone, here
+    # about 0.16 (gravity against two pads squeezing with 30 m/s^2 each), so 10 ms creeps like 0.4 s would: it holds
+    out = shake(Body(CUBE), T, config=dataclasses.replace(still, friction_creep_time=0.01, friction_creep_power=2.0))
+    assert out["object_in_gripper"][0] == 1 and moved[None][1] < out["object_motion_during_shaking_linear"][0] < 2e-3
 
 
 def test_contact_constants_follow_the_grip():
