@@ -36,7 +36,7 @@ class ShakeConfig:
         close_speed: finger speed of the velocity controller while closing (m/s, per finger). Default 0.05 since
             2026-12-21 (0.2 before; FleX's Grasping scene: 0.02): closing slowly, the first finger pushes the
             object across and the squeeze builds while the friction creeps, so the object slides and turns while
-            closing as much as FleX's do (median 0.28 rad and 18 mm on the fit half, FleX 0.33 rad and 21 mm;
+            closing about as much as FleX's do (median 0.29 rad and 18 mm on the fit half, FleX 0.33 rad and 21 mm;
             at 0.2 m/s 0.21 rad and 11 mm), and a grasp the squeeze pushes out is lost (``docs/sim.md``, "Slow
             closing and FleX's gentle shake").
         grip_acceleration: with ``grip_force`` None, a finger's grip is ``mass * grip_acceleration`` (N per
