@@ -64,11 +64,8 @@ def grasp_files(sources: list[str | Path]) -> list[Path]:
     return out
 
 
-#: ShakeConfig fields added after the cache's key was defined: left out of the key while at the value that stood for
-#: them before (``sim.config.ADDED_FIELDS``), so outcomes cached before they existed stay valid.
-_LATER_FIELDS = ADDED_FIELDS
-#: fields that have no effect while another is at its value above: left out of the key then (the tilt keyed as
-#: before it existed)
+#: fields that have no effect while another is at its value before it existed (``sim.config.ADDED_FIELDS``): left out
+#: of the cache's key then (the tilt keyed as before it existed)
 _DEPENDENT_FIELDS = {"object_normal_max_tilt": "contact_normal", "hand_inertia": "hand_mass", "hand_drive_frequency": "hand_mass",
                      "hand_drive_damping": "hand_mass"}
 
@@ -76,9 +73,11 @@ _DEPENDENT_FIELDS = {"object_normal_max_tilt": "contact_normal", "hand_inertia":
 def _cache_fields(config: ShakeConfig) -> dict:
     fields = dataclasses.asdict(config)
     for k, on in _DEPENDENT_FIELDS.items():
-        if fields[on] == _LATER_FIELDS[on]:
+        if fields[on] == ADDED_FIELDS[on]:
             del fields[k]
-    return {k: v for k, v in fields.items() if not (k in _LATER_FIELDS and v == _LATER_FIELDS[k])}
+    # a field added after the key was defined is left out while at the value that stood for it, so outcomes cached
+    # before it existed stay valid
+    return {k: v for k, v in fields.items() if not (k in ADDED_FIELDS and v == ADDED_FIELDS[k])}
 
 
 def label_file(path: Path, mesh_root: str | None, num: int, config: ShakeConfig, device: str = "cpu", cache: str | None = None) -> dict:
