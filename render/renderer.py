@@ -4,7 +4,9 @@ One :class:`Renderer` holds one GL context and one pyrender scene for a set of p
 any number of cameras with it. One pass gives ids and depth: pyrender's segmentation shader (flat
 per-instance colours) with its GL state and draw order, issued by :meth:`Renderer._draw_ids` without
 pyrender's per-primitive Python work. :meth:`Renderer.render_many` issues each view's pass before turning
-the previous view's buffers into an :class:`Observation`, so the rasteriser works meanwhile. pyrender renders into a 4x multisampled framebuffer, whose resolve
+the previous view's buffers into an :class:`Observation`, so the rasteriser works meanwhile; with Mesa's GL
+thread (:data:`GLTHREAD_ENV`, on by default) and the draws issued through ctypes (:class:`_DrawCalls`), llvmpipe's
+vertex work runs on that thread meanwhile too. pyrender renders into a 4x multisampled framebuffer, whose resolve
 blends colours and picks depth samples off the pixel centre at silhouettes; :class:`_SingleSampleRenderer`
 allocates the same framebuffer with one sample and a 32-bit float depth buffer instead, so ids are exact
 and depth is the pixel-centre depth.
@@ -12,6 +14,7 @@ and depth is the pixel-centre depth.
 
 from __future__ import annotations
 
+import ctypes
 import logging
 import os
 from collections.abc import Iterator
@@ -94,10 +97,22 @@ def decode_ids(color: np.ndarray) -> np.ndarray:
     return c[..., 0] | (c[..., 1] << 8) | (c[..., 2] << 16)
 
 
+#: Mesa's driconf option that runs a context's GL calls on a thread of their own (``glthread``), read when the
+#: EGL display is initialised. With it, the draws of a view (llvmpipe's vertex shading, clipping and binning,
+#: about 250 ns per triangle on the calling thread) proceed while the caller back-projects the previous view.
+#: Set to ``false`` in the environment to keep every GL call on the calling thread. Where the renderer sets it
+#: itself, it also sets ``MESA_DEBUG=silent`` (unless set), since Mesa otherwise prints a notice on standard
+#: error that an option came from the environment.
+GLTHREAD_ENV = "mesa_glthread"
+
+
 def _pyrender():
     if "OpenGL" in __import__("sys").modules and os.environ.get("PYOPENGL_PLATFORM") != "egl":
         log.warning("OpenGL was imported before render with PYOPENGL_PLATFORM=%s", os.environ.get("PYOPENGL_PLATFORM"))
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    if GLTHREAD_ENV not in os.environ:
+        os.environ[GLTHREAD_ENV] = "true"
+        os.environ.setdefault("MESA_DEBUG", "silent")
     try:
         import pyrender
         from pyrender.platforms import egl
@@ -107,6 +122,51 @@ def _pyrender():
             "install the Debian packages libegl1 and libgl1-mesa-dri"
         ) from None
     return pyrender, egl
+
+
+def _gl_address(name: str) -> int | None:
+    """The current platform's address of the GL entry point ``name`` (``eglGetProcAddress``), or None."""
+    from OpenGL import platform  # pyrender's EGL set-up may replace the module's PLATFORM: look it up now
+
+    return platform.PLATFORM.getExtensionProcedure(name.encode()) or None
+
+
+class _DrawCalls:
+    """The per-primitive GL entry points of the ids pass, called through ctypes without PyOpenGL's wrappers.
+
+    PyOpenGL follows its calls with ``glGetError``, which waits for a GL thread (Mesa's ``glthread``) to
+    finish everything queued before it; these calls queue instead, so a view's draws run while the caller
+    works. The next PyOpenGL call still reports any error they raised (GL keeps its error flag). Where the
+    platform gives no address for one of them, PyOpenGL's own functions are used.
+    """
+
+    _NAMES = {
+        "glUseProgram": (None, ctypes.c_uint),
+        "glUniformMatrix4fv": (None, ctypes.c_int, ctypes.c_int, ctypes.c_ubyte, ctypes.c_void_p),
+        "glUniform3fv": (None, ctypes.c_int, ctypes.c_int, ctypes.c_void_p),
+        "glBindVertexArray": (None, ctypes.c_uint),
+        "glDrawArraysInstanced": (None, ctypes.c_uint, ctypes.c_int, ctypes.c_int, ctypes.c_int),
+        "glDrawElementsInstanced": (None, ctypes.c_uint, ctypes.c_int, ctypes.c_uint, ctypes.c_void_p, ctypes.c_int),
+        "glFlush": (None,),
+    }
+
+    def __init__(self) -> None:
+        from OpenGL import GL
+
+        self.raw = True
+        for name, (res, *args) in self._NAMES.items():
+            address = _gl_address(name)
+            if not address:
+                self.raw = False
+                break
+            setattr(self, name, ctypes.CFUNCTYPE(res, *args)(address))
+        if not self.raw:  # PyOpenGL's, taking arrays where the raw ones take pointers (see pointer)
+            for name in self._NAMES:
+                setattr(self, name, getattr(GL, name))
+
+    def pointer(self, a: np.ndarray):
+        """What the uniform calls take for the C-contiguous float32 array ``a``."""
+        return a.ctypes.data if self.raw else a
 
 
 def _single_sample_renderer_class(pyrender):
@@ -245,8 +305,9 @@ class Renderer:
                 prog = r._get_primitive_program(prim, flags.SEG | flags.OFFSCREEN, ProgramFlags.USE_MATERIAL)
                 loc = {k: GL.glGetUniformLocation(prog._program_id, k) for k in ("V", "P", "M", "color")}
                 prims.append((prim, prog, loc))
-            pose = np.asarray(self._scene.get_pose(node), dtype=np.float64).astype(np.float32)
-            self._draws[node] = (prims, pose, (np.asarray(color) / 255.0).astype(np.float32))
+            pose = np.ascontiguousarray(np.asarray(self._scene.get_pose(node), dtype=np.float64).astype(np.float32))
+            self._draws[node] = (prims, pose, np.ascontiguousarray((np.asarray(color) / 255.0).astype(np.float32)))
+        self._gl = _DrawCalls()
         n = GL.glGetIntegerv(GL.GL_NUM_EXTENSIONS)
         self._pack_invert = any(GL.glGetStringi(GL.GL_EXTENSIONS, i) == b"GL_MESA_pack_invert" for i in range(n))
         self._passes = 0  # passes drawn: render_many sees whether another call drew while it waited
@@ -254,12 +315,11 @@ class Renderer:
     def _draw_ids(self) -> None:
         """Issue the ids-and-depth pass for the current camera: pyrender's segmentation pass (its shader, GL
         state, back-to-front node order and uniform values), with each program bound and the camera's matrices
-        set once instead of per primitive. Returns at once; the read waits for the rasteriser."""
-        import ctypes
-
+        set once instead of per primitive, through :class:`_DrawCalls`. Returns at once; the read waits for the
+        GL thread, if any, and the rasteriser."""
         from OpenGL import GL
 
-        r, flags = self._renderer, self._pyrender.RenderFlags
+        r, flags, gl = self._renderer, self._pyrender.RenderFlags, self._gl
         r._configure_forward_pass_viewport(flags.OFFSCREEN)  # framebuffer (resized if needed), viewport, depth test
         GL.glClearColor(0.0, 0.0, 0.0, 1.0)
         GL.glClear(GL.GL_COLOR_BUFFER_BIT | GL.GL_DEPTH_BUFFER_BIT)
@@ -271,7 +331,8 @@ class Renderer:
         GL.glPolygonMode(GL.GL_FRONT_AND_BACK, GL.GL_FILL)
         GL.glDisable(GL.GL_PROGRAM_POINT_SIZE)
         V, P = r._get_camera_matrices(self._scene)
-        V, P = V.astype(np.float32), P.astype(np.float32)
+        # kept alive until the calls below have been queued (a GL thread copies uniform values when queuing)
+        V, P = np.ascontiguousarray(V, dtype=np.float32), np.ascontiguousarray(P, dtype=np.float32)
         bound = None
         for node in r._sorted_mesh_nodes(self._scene):
             draw = self._draws.get(node)
@@ -280,22 +341,22 @@ class Renderer:
             prims, pose, color = draw
             for prim, prog, loc in prims:
                 if prog is not bound:
-                    prog._bind()
-                    GL.glUniformMatrix4fv(loc["V"], 1, GL.GL_TRUE, V)
-                    GL.glUniformMatrix4fv(loc["P"], 1, GL.GL_TRUE, P)
+                    gl.glUseProgram(prog._program_id)  # what pyrender's prog._bind() does
+                    gl.glUniformMatrix4fv(loc["V"], 1, GL.GL_TRUE, gl.pointer(V))
+                    gl.glUniformMatrix4fv(loc["P"], 1, GL.GL_TRUE, gl.pointer(P))
                     bound = prog
-                GL.glUniformMatrix4fv(loc["M"], 1, GL.GL_TRUE, pose)
-                GL.glUniform3fv(loc["color"], 1, color)
-                GL.glBindVertexArray(prim._vaid)
+                gl.glUniformMatrix4fv(loc["M"], 1, GL.GL_TRUE, gl.pointer(pose))
+                gl.glUniform3fv(loc["color"], 1, gl.pointer(color))
+                gl.glBindVertexArray(prim._vaid)
                 n = 1 if prim.poses is None else len(prim.poses)
                 if prim.indices is not None:
-                    GL.glDrawElementsInstanced(prim.mode, prim.indices.size, GL.GL_UNSIGNED_INT, ctypes.c_void_p(0), n)
+                    gl.glDrawElementsInstanced(prim.mode, prim.indices.size, GL.GL_UNSIGNED_INT, ctypes.c_void_p(0), n)
                 else:
-                    GL.glDrawArraysInstanced(prim.mode, 0, len(prim.positions), n)
-        GL.glBindVertexArray(0)
+                    gl.glDrawArraysInstanced(prim.mode, 0, len(prim.positions), n)
+        gl.glBindVertexArray(0)
         if bound is not None:
-            bound._unbind()
-        GL.glFlush()
+            gl.glUseProgram(0)  # pyrender's prog._unbind()
+        gl.glFlush()
         self._passes += 1
 
     def _read_ids(self) -> tuple[np.ndarray, np.ndarray]:

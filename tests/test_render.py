@@ -112,6 +112,57 @@ def test_rows_flipped_here_equal_rows_read_top_first(scene, renderer):
     _same(a, b)
 
 
+def test_draws_queued_through_ctypes_equal_pyopengl_s_calls(scene, renderer, monkeypatch):
+    """The pass's per-primitive calls go through ctypes (so that Mesa's GL thread can queue them); where the
+    platform gives no address, PyOpenGL's functions draw the same observations."""
+    import render.renderer
+
+    assert renderer._gl.raw, "Mesa's EGL gives every entry point's address"
+    cams = scene_cameras(scene, 3, rng=np.random.default_rng(8))
+    raw = list(renderer.render_many(cams))
+    monkeypatch.setattr(render.renderer, "_gl_address", lambda name: None)
+    with Renderer(render_items(scene)) as other:
+        assert not other._gl.raw
+        for a, c in zip(raw, cams):
+            _same(a, other.render(c))
+
+
+_VIEW_HASH = """
+import hashlib, os, sys
+import numpy as np
+from render import Renderer
+from scenegen import demo_asset, demo_table, make_scene
+from scenegen.app.views import render_items, scene_cameras
+scene = make_scene(demo_table(), [demo_asset(n) for n in ("mug", "bowl", "box")], rng=np.random.default_rng(4))
+h = hashlib.sha256()
+with Renderer(render_items(scene)) as r:
+    for o in r.render_many(scene_cameras(scene, 3, rng=np.random.default_rng(9))):
+        for a in (o.depth, o.mask, o.points_world, o.point_ids, o.pixel_index):
+            h.update(a.tobytes())
+print(os.environ["mesa_glthread"], h.hexdigest())
+"""
+
+
+def test_views_are_the_same_with_and_without_mesa_s_gl_thread():
+    """The renderer turns on Mesa's GL thread unless the environment says otherwise (read when EGL starts,
+    so each setting runs in a process of its own): the same bytes either way."""
+    import os
+    import subprocess
+    import sys
+
+    out = {}
+    for setting in (None, "false"):
+        env = {k: v for k, v in os.environ.items() if k != "mesa_glthread"}
+        if setting is not None:
+            env["mesa_glthread"] = setting
+        run = subprocess.run([sys.executable, "-c", _VIEW_HASH], env=env, capture_output=True, text=True, timeout=300)
+        assert run.returncode == 0, run.stderr
+        used, digest = run.stdout.split()
+        out[used] = digest
+    assert set(out) == {"true", "false"}
+    assert out["true"] == out["false"]
+
+
 def test_same_seed_same_images(scene, renderer, tmp_path):
     a = render_views(scene, tmp_path / "a", 2, rng=np.random.default_rng(9))
     b = render_views(scene, tmp_path / "b", 2, rng=np.random.default_rng(9))

@@ -39,7 +39,11 @@ def data_errors() -> tuple[type[BaseException], ...]:
     return (ScenegenError, GraspFileError, GraspSamplingError, CalibrationError, OSError)
 
 
-_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "LP_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+#: What each worker's environment sets, unless already set: one thread for BLAS, OpenMP and Mesa's llvmpipe,
+#: and no GL thread (``render.renderer.GLTHREAD_ENV``; it overlaps a view's draws with the caller's work, which
+#: other workers already do on the other cores).
+_WORKER_ENV = {**dict.fromkeys(("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "LP_NUM_THREADS",
+                                "NUMEXPR_NUM_THREADS"), "1"), "mesa_glthread": "false"}
 
 
 def _one_thread_per_worker(parent: int) -> None:
@@ -50,8 +54,8 @@ def _one_thread_per_worker(parent: int) -> None:
 
     from labels.processes import watch_parent
 
-    for var in _THREAD_VARS:
-        os.environ.setdefault(var, "1")
+    for var, value in _WORKER_ENV.items():
+        os.environ.setdefault(var, value)
     watch_parent(parent)  # the parent's pid, from the parent: it may already be gone by now
 
 
@@ -64,9 +68,9 @@ class LocalExecutor:
         self.workers = workers
         # spawned children read these at start-up, before any library sizes its thread pool (the
         # initializer alone is too late: a child re-imports the parent's main module first)
-        self._saved_env = {v: os.environ.get(v) for v in _THREAD_VARS}
-        for v in _THREAD_VARS:
-            os.environ.setdefault(v, "1")
+        self._saved_env = {v: os.environ.get(v) for v in _WORKER_ENV}
+        for v, value in _WORKER_ENV.items():
+            os.environ.setdefault(v, value)
         self._pool = ProcessPoolExecutor(
             max_workers=workers, mp_context=get_context("spawn"), initializer=_one_thread_per_worker,
             initargs=(os.getpid(),)
