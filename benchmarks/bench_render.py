@@ -1,6 +1,7 @@
 """Rendering: ACRONYM Table + 10 Mugs at 640x480, depth + instance mask + world-frame cloud per frame,
 against a naive reference in the same run (a new pyrender OffscreenRenderer per frame, a depth pass of the
-whole scene plus one depth pass per object for the mask, as older tools do).
+whole scene plus one depth pass per object for the mask, as older tools do). ``mesa_glthread=false`` in the
+environment measures without Mesa's GL thread (``render.renderer.GLTHREAD_ENV``).
 
     python benchmarks/bench_render.py
 """
@@ -19,6 +20,10 @@ from _common import MUG_H5, TABLE_OBJ, need_acronym
 from render import Renderer, backproject
 from scenegen import PlacementOptions, load_asset, make_scene
 from scenegen.app.views import render_items, scene_cameras
+
+
+#: passes over the 30 cameras, each way
+PASSES = 7
 
 
 def naive_frame(scene, camera):
@@ -55,19 +60,23 @@ def main() -> None:
     cams = scene_cameras(scene, 30, rng=np.random.default_rng(1), distance=(0.5, 0.9))
     with Renderer(render_items(scene)) as renderer:
         renderer.render(cams[0])  # warm-up: shader compilation
-        t0 = time.perf_counter()
-        for c in cams:
-            obs = renderer.render(c)
-        one = (time.perf_counter() - t0) / len(cams)
-        t0 = time.perf_counter()
-        for obs in renderer.render_many(cams):
-            pass
-        fast = (time.perf_counter() - t0) / len(cams)
+        ones, fasts = [], []
+        for _ in range(PASSES):  # alternated passes, the median of each: a busy machine's pauses fall in few
+            t0 = time.perf_counter()
+            for c in cams:
+                obs = renderer.render(c)
+            ones.append((time.perf_counter() - t0) / len(cams))
+            t0 = time.perf_counter()
+            for obs in renderer.render_many(cams):
+                pass
+            fasts.append((time.perf_counter() - t0) / len(cams))
+        one, fast = float(np.median(ones)), float(np.median(fasts))
     t0 = time.perf_counter()
     for c in cams[:5]:
         naive_frame(scene, c)
     slow = (time.perf_counter() - t0) / 5
-    print(f"rendering: ACRONYM Table + {len(scene.placed)} Mugs, 640x480, depth + mask + world cloud per frame")
+    print(f"rendering: ACRONYM Table + {len(scene.placed)} Mugs, 640x480, depth + mask + world cloud per frame; "
+          f"median of {PASSES} passes over {len(cams)} cameras; Mesa's GL thread: {os.environ.get('mesa_glthread')}")
     print(f"scenegen render_many: {1 / fast:6.1f} frames/s  ({fast * 1000:.1f} ms/frame, one renderer, one pass, the next "
           f"view drawn while the last is back-projected; {len(obs.points_world)} points last frame)")
     print(f"scenegen render():    {1 / one:6.1f} frames/s  ({one * 1000:.1f} ms/frame, one view at a time)")
