@@ -233,8 +233,8 @@ def test_label_grasps_keeps_third_party_datasets_and_takes_a_folder(tmp_path, mu
 
 
 def test_label_grasps_rebuilds_an_object_made_with_keep_largest(tmp_path):
-    """A grasp file made with --keep-largest records it, so label-grasps (which has no such option) rebuilds
-    the same object instead of refusing the mesh."""
+    """A grasp file made with --keep-largest records it, so label-grasps rebuilds the same object instead of
+    refusing the mesh; a file that records nothing takes the flag."""
     import trimesh
 
     from labels import read_grasp_file
@@ -253,6 +253,20 @@ def test_label_grasps_rebuilds_an_object_made_with_keep_largest(tmp_path):
     r = run("label-grasps", str(out), "--trials", "1", "--workers", "1")
     assert r.returncode == 0, r.stderr
     assert (read_grasp_file(out).grasps.qualities["warp"]["object_in_gripper"] >= 0).all()
+
+    # a third party's file records nothing: refused, naming the flag, which label-grasps and calibrate take
+    with h5py.File(out, "a") as f:
+        del f["object"].attrs["scenegen_keep_largest"]
+        f.create_dataset("grasps/qualities/flex/object_in_gripper", data=np.array([1, 0, 1, 0, 1, 0]))
+    r = run("label-grasps", str(out), "--relabel", "--workers", "1")
+    assert r.returncode != 0 and "2 connected components" in r.stderr and "--keep-largest" in r.stderr, r.stderr
+    r = run("label-grasps", str(out), "--relabel", "--workers", "1", "--keep-largest")
+    assert r.returncode == 0, r.stderr
+    model = tmp_path / "model.json"
+    r = run("calibrate", str(out), "--out", str(model))
+    assert r.returncode != 0 and "--keep-largest" in r.stderr and not model.exists(), r.stderr
+    r = run("calibrate", str(out), "--out", str(model), "--keep-largest")
+    assert r.returncode == 0 and model.exists(), r.stderr
 
 
 def test_counts_and_seeds_are_bounded(tmp_path):

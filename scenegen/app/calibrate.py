@@ -86,9 +86,12 @@ def reference_set(
     device: str = "cpu",
     workers: int | None = None,
     hand: HandModel = "mesh",
+    keep_largest: bool = False,
+    repair: bool = False,
 ) -> ReferenceSet:
     """Features (and simulator outcomes) with the reference labels of every file; a bad file is reported
-    (``skipped``) and the rest go on."""
+    (``skipped``) and the rest go on. ``keep_largest``, ``repair``: how a mesh that fails the checks is
+    taken (:func:`scenegen.assets.check_mesh`), besides what each file records."""
     from tqdm import tqdm
 
     from scenegen.sources import load_asset
@@ -104,7 +107,7 @@ def reference_set(
             ref = gf.grasps.qualities.get(source, {})
             if metric not in ref:
                 raise GraspFileError(f"{path}: no reference labels grasps/qualities/{source}/{metric}")
-            asset = load_asset(path, mesh_root=mesh_root)
+            asset = load_asset(path, mesh_root=mesh_root, keep_largest=keep_largest, repair=repair)
             idx = _subsample(len(gf.grasps), num, seed)
             T = gf.grasps.transforms[idx]
             t0 = time.perf_counter()
@@ -144,8 +147,11 @@ def calibrate(
     device: str = "cpu",
     workers: int | None = None,
     hand: HandModel = "mesh",
+    keep_largest: bool = False,
+    repair: bool = False,
 ):
-    """Fit a calibration model on reference-labelled ACRONYM files and write it to ``out``.
+    """Fit a calibration model on reference-labelled ACRONYM files and write it to ``out`` (``keep_largest``,
+    ``repair``: as :func:`reference_set`).
 
     Returns:
         ``(model, reference_set)``.
@@ -164,7 +170,8 @@ def calibrate(
         sim_inputs = SIM_INPUTS
         sim_config = ShakeConfig() if trials is None else ShakeConfig(trials=trials)
     ref = reference_set(files, mesh_root=mesh_root, source=source, num=num, seed=seed, sim_inputs=sim_inputs,
-                        sim_config=sim_config, device=device, workers=workers, hand=hand)
+                        sim_config=sim_config, device=device, workers=workers, hand=hand, keep_largest=keep_largest,
+                        repair=repair)
     model = fit_calibration(
         ref.inputs, ref.labels, sim_inputs=sim_inputs, sim_config=asdict(sim_config) if sim_config else None,
         hand=panda(hand).hand_model, seed=seed,

@@ -67,11 +67,17 @@ def _add_object_options(p: argparse.ArgumentParser) -> None:
     s.add_argument("--object-scale", type=_positive(), metavar="F", help="scale factor applied to object meshes")
     s.add_argument("--object-size", type=_positive(), metavar="METRES", help="longest bounding-box side of each object")
     s.add_argument("--random-size", action="store_true", help="longest side uniform in [0.06, 0.35] m (the paper's rule)")
+    _add_mesh_checks(g)
+    g.add_argument("--mesh-root", metavar="DIR", help="root that ACRONYM object/file paths are relative to")
+
+
+def _add_mesh_checks(g) -> None:
+    """The intake flags for meshes that fail the checks (``scenegen.assets.check_mesh``), for every command
+    that loads meshes: the errors name them."""
     g.add_argument("--repair", action="store_true", help="make non-watertight meshes watertight: hole filling where the patch stays within 2%% of the input's "
                    "size, else voxel remeshing, which turns an open surface into a thin closed wall (an open-topped "
                    "cylinder becomes a cup, not a capped can; cap a container in the file to get a can)")
     g.add_argument("--keep-largest", action="store_true", help="keep the largest connected component instead of refusing")
-    g.add_argument("--mesh-root", metavar="DIR", help="root that ACRONYM object/file paths are relative to")
 
 
 def _object_options(args):
@@ -222,11 +228,13 @@ def _parser() -> argparse.ArgumentParser:
                     help="runs per grasp: the grasp and slightly perturbed copies (default 1, a single run); success_fraction = "
                     "fraction held, object_in_gripper = held in at least 66%% of them (3: 2 of 3)")
     lg.add_argument("--mesh-root", metavar="DIR", help="root that object/file is relative to")
+    _add_mesh_checks(lg)
     lg.add_argument("--calibration", metavar="MODEL.json", help="also write calibrated labels (source 'calibrated') with this model from `scenegen calibrate`")
 
     ca = sub.add_parser("calibrate", parents=[verbose], help="fit a model from grasp geometry (and simulation) to reference labels such as FleX's")
     ca.add_argument("references", nargs="+", metavar="OBJECT.h5|DIR", help="ACRONYM grasp files with reference labels, or folders of them")
     ca.add_argument("--mesh-root", metavar="DIR", help="root that their object/file is relative to (default: the folder above each file's folder)")
+    _add_mesh_checks(ca)
     ca.add_argument("--out", required=True, metavar="MODEL.json", help="the model file (JSON; loading it runs no code)")
     ca.add_argument("--source", default="flex", help="the reference labels' source under grasps/qualities/ (default flex)")
     ca.add_argument("--num", type=_int_in(1, MAX_GRASPS), metavar="N", help="grasps per file (a fixed subsample; default all)")
@@ -512,7 +520,8 @@ def _calibrate(args) -> int:
     _check_output("--out", args.out)
     t0 = time.perf_counter()
     model, ref = calibrate(args.references, out=args.out, mesh_root=args.mesh_root, source=args.source, num=args.num,
-                           seed=args.seed, with_sim=args.sim, trials=args.trials, device=args.device)
+                           seed=args.seed, with_sim=args.sim, trials=args.trials, device=args.device,
+                           keep_largest=args.keep_largest, repair=args.repair)
     for path, reason in ref.skipped:
         print(f"scenegen: skipped {reason}", file=sys.stderr)
     n = len(ref.labels)
@@ -554,7 +563,8 @@ def _label_grasps(args) -> int:
     for path in paths:
         try:
             gf = read_grasp_file(path)
-            asset = load_asset(path, mesh_root=args.mesh_root)  # plus the options the file records
+            # plus the options the file records
+            asset = load_asset(path, mesh_root=args.mesh_root, keep_largest=args.keep_largest, repair=args.repair)
         except (ValueError, OSError) as e:  # one bad file is reported; the others are labelled
             if len(paths) == 1:
                 raise
