@@ -112,7 +112,8 @@ def _from_scene(path: Path) -> ViewContent:
 def _from_grasp_file(path: Path, mesh_root: str | os.PathLike[str] | None) -> ViewContent:
     from scenegen.sources import load_asset
 
-    asset = load_asset(path, mesh_root=mesh_root)
+    # shown as far as it can be: a mesh that fails the checks is repaired or its largest body kept, with a warning
+    asset = load_asset(path, mesh_root=mesh_root, keep_largest=True, repair=True)
     g = asset.grasps
     source = g.label_source()
     success = g.success_of(source)
@@ -146,7 +147,7 @@ def content_from_path(path: str | os.PathLike[str], *, mesh_root: str | None = N
         return _from_scene(path) if is_scene else _from_grasp_file(path, mesh_root)
     from scenegen.assets import load_mesh
 
-    mesh = load_mesh(path, repair=True)
+    mesh = load_mesh(path, repair=True, keep_largest=True)
     return ViewContent(f"mesh {path.name}", [MeshItem(path.stem, mesh, np.eye(4), OBJECT_COLORS[0])])
 
 
