@@ -269,6 +269,30 @@ def test_label_grasps_rebuilds_an_object_made_with_keep_largest(tmp_path):
     assert r.returncode == 0 and model.exists(), r.stderr
 
 
+def test_a_table_with_separate_legs_takes_keep_largest(tmp_path):
+    """A support mesh of several bodies (a top and four legs) is refused, naming --keep-largest, which then
+    keeps its top (the largest body) for the support as for the objects."""
+    top = trimesh.creation.box(extents=[1.0, 0.8, 0.04])
+    top.apply_translation([0, 0, 0.75])
+    legs = [trimesh.creation.box(extents=[0.05, 0.05, 0.73]) for _ in range(4)]
+    for leg, (x, y) in zip(legs, [(0.4, 0.3), (-0.4, 0.3), (0.4, -0.3), (-0.4, -0.3)]):
+        leg.apply_translation([x, y, 0.365])
+    table = tmp_path / "table.obj"
+    trimesh.util.concatenate([top, *legs]).export(table)
+    out = tmp_path / "scene.h5"
+    r = run("make-scene", "--support", str(table), "--no-grasps", "--num-objects", "2", "--out", str(out))
+    assert r.returncode != 0 and "5 connected components" in r.stderr and "--keep-largest" in r.stderr, r.stderr
+    r = run("make-scene", "--support", str(table), "--no-grasps", "--num-objects", "2", "--keep-largest", "--out", str(out))
+    assert r.returncode == 0 and "2 objects placed" in r.stdout, r.stderr
+    with h5py.File(out) as f:  # the objects stand on the top (z = 0.77 m)
+        lowest = []
+        for g in f["objects"].values():
+            if not g.attrs["is_support"]:
+                T = g["T_world_object"][()]
+                lowest.append(float((g["vertices"][()] @ T[:3, :3].T + T[:3, 3])[:, 2].min()))
+    assert len(lowest) == 2 and all(abs(z - 0.77) < 2e-3 for z in lowest), lowest
+
+
 def test_counts_and_seeds_are_bounded(tmp_path):
     """Counts that would run for ever and seeds the files cannot hold are refused up front, with the range."""
     out = str(tmp_path / "x.h5")
