@@ -14,6 +14,7 @@ and depth is the pixel-centre depth.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import logging
 import os
@@ -101,8 +102,8 @@ def decode_ids(color: np.ndarray) -> np.ndarray:
 #: EGL display is initialised. With it, the draws of a view (llvmpipe's vertex shading, clipping and binning,
 #: about 250 ns per triangle on the calling thread) proceed while the caller back-projects the previous view.
 #: Set to ``false`` in the environment to keep every GL call on the calling thread. Where the renderer sets it
-#: itself, it also sets ``MESA_DEBUG=silent`` (unless set), since Mesa otherwise prints a notice on standard
-#: error that an option came from the environment.
+#: itself (while EGL starts, :func:`_mesa_options`), it also sets ``MESA_DEBUG=silent`` (unless set), since
+#: Mesa otherwise prints a notice on standard error that an option came from the environment.
 GLTHREAD_ENV = "mesa_glthread"
 
 
@@ -110,9 +111,6 @@ def _pyrender():
     if "OpenGL" in __import__("sys").modules and os.environ.get("PYOPENGL_PLATFORM") != "egl":
         log.warning("OpenGL was imported before render with PYOPENGL_PLATFORM=%s", os.environ.get("PYOPENGL_PLATFORM"))
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-    if GLTHREAD_ENV not in os.environ:
-        os.environ[GLTHREAD_ENV] = "true"
-        os.environ.setdefault("MESA_DEBUG", "silent")
     try:
         import pyrender
         from pyrender.platforms import egl
@@ -122,6 +120,21 @@ def _pyrender():
             "install the Debian packages libegl1 and libgl1-mesa-dri"
         ) from None
     return pyrender, egl
+
+
+@contextlib.contextmanager
+def _mesa_options():
+    """Mesa's GL thread asked for while EGL starts (Mesa reads its options then), unless the environment says;
+    the environment is restored afterwards, so that child processes (dataset workers) do not inherit it."""
+    added = {k: v for k, v in ((GLTHREAD_ENV, "true"), ("MESA_DEBUG", "silent")) if k not in os.environ}
+    if GLTHREAD_ENV not in added:
+        added = {}  # the user's own setting, and Mesa's notice about it
+    os.environ.update(added)
+    try:
+        yield
+    finally:
+        for k in added:
+            os.environ.pop(k, None)
 
 
 def _gl_address(name: str) -> int | None:
@@ -235,10 +248,13 @@ class Renderer:
         self._scene = scene
         self._seg = seg
         self._renderer = None
+        #: whether this renderer asked for Mesa's GL thread (:data:`GLTHREAD_ENV`)
+        self.gl_thread = os.environ.get(GLTHREAD_ENV, "true").lower() not in ("false", "0", "no", "off")
         try:
-            device = egl.get_device_by_index(int(os.environ.get("EGL_DEVICE_ID", "0")))
-            self._platform = egl.EGLPlatform(width, height, device=device)
-            self._platform.init_context()
+            with _mesa_options():
+                device = egl.get_device_by_index(int(os.environ.get("EGL_DEVICE_ID", "0")))
+                self._platform = egl.EGLPlatform(width, height, device=device)
+                self._platform.init_context()
             self._platform.make_current()
             self._renderer = _single_sample_renderer_class(pyrender)(width, height)
             self._prepare_ids_pass()

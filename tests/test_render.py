@@ -139,28 +139,32 @@ with Renderer(render_items(scene)) as r:
     for o in r.render_many(scene_cameras(scene, 3, rng=np.random.default_rng(9))):
         for a in (o.depth, o.mask, o.points_world, o.point_ids, o.pixel_index):
             h.update(a.tobytes())
-print(os.environ["mesa_glthread"], h.hexdigest())
+print(r.gl_thread, os.environ.get("mesa_glthread", "unset"), os.environ.get("MESA_DEBUG", "unset"), h.hexdigest())
 """
 
 
 def test_views_are_the_same_with_and_without_mesa_s_gl_thread():
-    """The renderer turns on Mesa's GL thread unless the environment says otherwise (read when EGL starts,
-    so each setting runs in a process of its own): the same bytes either way."""
+    """The renderer asks for Mesa's GL thread while EGL starts unless the environment says otherwise (read then,
+    so each setting runs in a process of its own), and leaves the environment as it was (a dataset's workers
+    must not inherit it), without Mesa's notice about it: the same bytes either way."""
     import os
     import subprocess
     import sys
 
     out = {}
     for setting in (None, "false"):
-        env = {k: v for k, v in os.environ.items() if k != "mesa_glthread"}
+        env = {k: v for k, v in os.environ.items() if k not in ("mesa_glthread", "MESA_DEBUG")}
         if setting is not None:
             env["mesa_glthread"] = setting
         run = subprocess.run([sys.executable, "-c", _VIEW_HASH], env=env, capture_output=True, text=True, timeout=300)
         assert run.returncode == 0, run.stderr
-        used, digest = run.stdout.split()
-        out[used] = digest
-    assert set(out) == {"true", "false"}
-    assert out["true"] == out["false"]
+        if setting is None:  # Mesa's notice that an option came from the environment, for the user's own only
+            assert "ATTENTION" not in run.stderr, run.stderr
+        asked, env_after, debug_after, digest = run.stdout.split()
+        assert env_after == (setting or "unset") and debug_after == "unset"
+        out[asked] = digest
+    assert set(out) == {"True", "False"}
+    assert out["True"] == out["False"]
 
 
 def test_same_seed_same_images(scene, renderer, tmp_path):
