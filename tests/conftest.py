@@ -55,3 +55,17 @@ def mug_table_scene(mug_asset, table_asset):
 
     logging.getLogger("scenegen").setLevel(logging.ERROR)
     return make_scene(table_asset, [mug_asset] * 6, rng=np.random.default_rng(3), seed=3)
+
+
+@pytest.fixture
+def two_body_mesh(tmp_path) -> Path:
+    """``meshes/two.obj`` under the test's folder: a 5 x 4 x 6 cm box and a 1 cm cube 20 cm away, two bodies."""
+    import trimesh
+
+    a = trimesh.creation.box(extents=[0.05, 0.04, 0.06])
+    b = trimesh.creation.box(extents=[0.01, 0.01, 0.01])
+    b.apply_translation([0.2, 0, 0])
+    (tmp_path / "meshes").mkdir()
+    mesh = tmp_path / "meshes" / "two.obj"
+    trimesh.util.concatenate([a, b]).export(mesh)
+    return mesh

@@ -232,19 +232,12 @@ def test_label_grasps_keeps_third_party_datasets_and_takes_a_folder(tmp_path, mu
     assert r.returncode == 0 and r.stdout.count("already labelled") == 2
 
 
-def test_label_grasps_rebuilds_an_object_made_with_keep_largest(tmp_path):
+def test_label_grasps_rebuilds_an_object_made_with_keep_largest(tmp_path, two_body_mesh):
     """A grasp file made with --keep-largest records it, so label-grasps rebuilds the same object instead of
     refusing the mesh; a file that records nothing takes the flag."""
-    import trimesh
-
     from labels import read_grasp_file
 
-    a = trimesh.creation.box(extents=[0.05, 0.04, 0.06])
-    b = trimesh.creation.box(extents=[0.01, 0.01, 0.01])
-    b.apply_translation([0.2, 0, 0])
-    (tmp_path / "meshes").mkdir()
-    mesh = tmp_path / "meshes" / "two.obj"
-    trimesh.util.concatenate([a, b]).export(mesh)
+    mesh = two_body_mesh
     out = tmp_path / "grasps" / "two.h5"
     assert run("sample-grasps", str(mesh), "--grasps", "6", "--out", str(out)).returncode == 2  # two bodies
     r = run("sample-grasps", str(mesh), "--keep-largest", "--grasps", "6", "--out", str(out))

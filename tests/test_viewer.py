@@ -137,20 +137,14 @@ def test_viewer_opens_the_real_acronym_grasp_file(mug_h5):
     assert LABEL_COLORS["success"] != LABEL_COLORS["failure"]
 
 
-def test_viewer_shows_the_largest_body_of_a_mesh_that_has_two(tmp_path):
+def test_viewer_shows_the_largest_body_of_a_mesh_that_has_two(tmp_path, two_body_mesh):
     """A mesh of two bodies, bare or under a grasp file that records nothing about it, is shown by its largest
     body (with a warning), where the labelling commands refuse it unless told --keep-largest."""
     import h5py
-    import trimesh
 
     from scenegen.app.cli import main
 
-    a = trimesh.creation.box(extents=[0.05, 0.04, 0.06])
-    b = trimesh.creation.box(extents=[0.01, 0.01, 0.01])
-    b.apply_translation([0.2, 0, 0])
-    (tmp_path / "meshes").mkdir()
-    mesh = tmp_path / "meshes" / "two.obj"
-    trimesh.util.concatenate([a, b]).export(mesh)
+    mesh = two_body_mesh
     out = tmp_path / "grasps" / "two.h5"
     assert main(["sample-grasps", str(mesh), "--keep-largest", "--grasps", "4", "--out", str(out)]) == 0
     with h5py.File(out, "a") as f:
