@@ -117,6 +117,7 @@ def test_resume_after_a_killed_run(reference, tmp_path):
     assert 1 <= len(manifest.done) <= 3
     r = subprocess.run(args, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
+    assert "ATTENTION" not in r.stderr, r.stderr  # the workers' renderers keep Mesa's GL thread off, quietly
     assert _files(out) == _files(reference)
     assert not (out / ".tmp").exists()
 

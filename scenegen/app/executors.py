@@ -41,9 +41,9 @@ def data_errors() -> tuple[type[BaseException], ...]:
 
 #: What each worker's environment sets, unless already set: one thread for BLAS, OpenMP and Mesa's llvmpipe,
 #: and no GL thread (``render.renderer.GLTHREAD_ENV``; it overlaps a view's draws with the caller's work, which
-#: other workers already do on the other cores).
+#: other workers already do on the other cores), without Mesa's notice that an option came from the environment.
 _WORKER_ENV = {**dict.fromkeys(("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "LP_NUM_THREADS",
-                                "NUMEXPR_NUM_THREADS"), "1"), "mesa_glthread": "false"}
+                                "NUMEXPR_NUM_THREADS"), "1"), "mesa_glthread": "false", "MESA_DEBUG": "silent"}
 
 
 def _one_thread_per_worker(parent: int) -> None:
