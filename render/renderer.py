@@ -126,9 +126,9 @@ def _pyrender():
 def _mesa_options():
     """Mesa's GL thread asked for while EGL starts (Mesa reads its options then), unless the environment says;
     the environment is restored afterwards, so that child processes (dataset workers) do not inherit it."""
-    added = {k: v for k, v in ((GLTHREAD_ENV, "true"), ("MESA_DEBUG", "silent")) if k not in os.environ}
-    if GLTHREAD_ENV not in added:
-        added = {}  # the user's own setting, and Mesa's notice about it
+    added = {}  # nothing where the user set it: their own setting, and Mesa's notice about it
+    if GLTHREAD_ENV not in os.environ:
+        added = {GLTHREAD_ENV: "true", **({} if "MESA_DEBUG" in os.environ else {"MESA_DEBUG": "silent"})}
     os.environ.update(added)
     try:
         yield
