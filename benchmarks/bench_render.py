@@ -71,12 +71,13 @@ def main() -> None:
                 pass
             fasts.append((time.perf_counter() - t0) / len(cams))
         one, fast = float(np.median(ones)), float(np.median(fasts))
+        gl_thread = "on" if renderer.gl_thread else f"off (mesa_glthread={os.environ.get('mesa_glthread')})"
     t0 = time.perf_counter()
     for c in cams[:5]:
         naive_frame(scene, c)
     slow = (time.perf_counter() - t0) / 5
     print(f"rendering: ACRONYM Table + {len(scene.placed)} Mugs, 640x480, depth + mask + world cloud per frame; "
-          f"median of {PASSES} passes over {len(cams)} cameras; Mesa's GL thread: {os.environ.get('mesa_glthread')}")
+          f"median of {PASSES} passes over {len(cams)} cameras; Mesa's GL thread: {gl_thread}")
     print(f"scenegen render_many: {1 / fast:6.1f} frames/s  ({fast * 1000:.1f} ms/frame, one renderer, one pass, the next "
           f"view drawn while the last is back-projected; {len(obs.points_world)} points last frame)")
     print(f"scenegen render():    {1 / one:6.1f} frames/s  ({one * 1000:.1f} ms/frame, one view at a time)")
