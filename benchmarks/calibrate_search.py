@@ -8,6 +8,12 @@ interrupted search resumes where it stopped and nothing is evaluated twice. The 
 here: quote it with ``bench_calibrate.py --half check`` for the chosen constants.
 
     python benchmarks/calibrate_search.py --log search.jsonl [--candidates 150] [--num 50] [--trials 1]
+    python benchmarks/calibrate_search.py --space local --log local.jsonl [--candidates 40] [--num 100]
+
+``--space global`` (the default) searches the FleX-protocol switches and the constants over wide ranges;
+``--space local`` searches today's model family only (the drive kept on at a grip in newtons, the object's
+contact normals, the friction creep, the short schedule at FleX's peak accelerations) around the defaults, whose
+measurement is its first candidate. A log holds one space's candidates (each line names its space).
 
 Needs ``optuna`` (``pip install optuna``; a benchmark's dependency, not the package's).
 """
@@ -64,6 +70,43 @@ def space(trial) -> dict:
     return c
 
 
+#: ``--space local``: (name, low, high, log scale) of each constant searched around today's defaults; every other
+#: field keeps its default. ``shake_scale`` multiplies both shake amplitudes (the translation's and the rotation's).
+LOCAL = [
+    ("close_speed", 0.02, 0.12, True),
+    ("friction_creep_time", 0.03, 0.4, True),
+    ("friction_creep_power", 0.0, 2.0, False),
+    ("grip_force", 0.5, 3.0, True),
+    ("contact_depth", 7e-5, 4e-4, True),
+    ("contact_friction", 0.7, 3.0, True),
+    ("contact_damping", 0.25, 1.0, False),
+    ("object_normal_max_tilt", 0.8, 1.25, False),
+    ("finger_edge_radius", 0.001, 0.004, False),
+    ("shake_scale", 0.5, 4.0, True),
+]
+
+
+def local_space(trial) -> dict:
+    """One candidate of ``--space local``: the constants of :data:`LOCAL`, as ``ShakeConfig`` overrides."""
+    from sim import ShakeConfig
+
+    c = {name: trial.suggest_float(name, lo, hi, log=log) for name, lo, hi, log in LOCAL}
+    scale = c.pop("shake_scale")
+    d = ShakeConfig()
+    c["shake_amplitude"], c["rotation_amplitude"] = d.shake_amplitude * scale, d.rotation_amplitude * scale
+    return c
+
+
+def local_defaults() -> dict:
+    """Today's defaults as a ``--space local`` candidate's parameters (enqueued first)."""
+    from sim import ShakeConfig
+
+    d = ShakeConfig()
+    out = {name: (1.0 if name == "shake_scale" else getattr(d, name)) for name, *_ in LOCAL}
+    out["contact_friction"] = 1.0 if d.contact_friction is None else d.contact_friction  # None: the object's 1.0
+    return out
+
+
 def evaluate(overrides: dict, num: int, trials: int, sources: list[str]) -> dict:
     """Run ``bench_calibrate.py`` on the fit half with ``overrides``; its JSON report (without per-file data)."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -100,11 +143,19 @@ def main() -> None:
     p.add_argument("--enqueue-creep", type=int, default=0, metavar="K",
                    help="first measure the K best logged candidates again with the friction creep on (0.3 s), unless the log "
                         "has them: the replayed candidates were all measured without it")
+    p.add_argument("--space", choices=("global", "local"), default="global",
+                   help="global: the FleX switches and wide ranges; local: today's model family around the defaults")
     args = p.parse_args()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = optuna.create_study(direction="maximize", sampler=optuna.samplers.TPESampler(seed=args.seed))
     log = Path(args.log)
     done = [json.loads(line) for line in log.read_text().splitlines() if line.strip()] if log.exists() else []
+    other = {r.get("space", "global") for r in done} - {args.space}
+    if other:
+        sys.exit(f"{log}: its candidates were searched in --space {other.pop()}, not {args.space}: use another log")
+    if args.space == "local":
+        _local_search(study, done, log, args)
+        return
     for r in done:  # replay: the sampler learns from what was already measured
         params = {"contact_normal": "hand", "creep": "none", **r["params"]}  # logged before these were searched
         study.add_trial(optuna.trial.create_trial(params=params, distributions=_distributions(params), value=r["objective"]))
@@ -133,8 +184,48 @@ def main() -> None:
         with log.open("a") as f:
             f.write(json.dumps(rep) + "\n")
         done.append(rep)
-        pooled = rep["halves"]["fit"]["pooled"]
-        print(f"[{len(done)}] {cand}: objective {value:.3f} acc {pooled['accuracy']:.3f} P {pooled['precision']:.3f} R {pooled['recall']:.3f}", flush=True)
+        _report_candidate(len(done), cand, value, rep)
+    _report_best(done)
+
+
+def _local_search(study, done: list[dict], log: Path, args) -> None:
+    """``--space local``: replay the log, measure the defaults first unless logged, then sample."""
+    import optuna
+    import optuna.distributions as D
+
+    dists = {name: D.FloatDistribution(lo, hi, log=lg) for name, lo, hi, lg in LOCAL}
+    for r in done:
+        study.add_trial(optuna.trial.create_trial(params=r["params"], distributions=dists, value=r["objective"]))
+    if not done:
+        study.enqueue_trial(local_defaults())
+    while len(done) < args.candidates:
+        trial = study.ask()
+        cand = local_space(trial)
+        try:
+            rep = evaluate(cand, args.num, args.trials, args.sources)
+        except subprocess.CalledProcessError as e:
+            study.tell(trial, state=optuna.trial.TrialState.FAIL)
+            print(f"{cand}: failed ({e})", flush=True)
+            continue
+        value = objective_of(rep)
+        study.tell(trial, value)
+        rep.update(space="local", overrides=cand, params=trial.params, objective=value)
+        with log.open("a") as f:
+            f.write(json.dumps(rep) + "\n")
+        done.append(rep)
+        _report_candidate(len(done), cand, value, rep)
+    _report_best(done)
+
+
+def _report_candidate(i: int, cand: dict, value: float, rep: dict) -> None:
+    fit = rep["halves"]["fit"]
+    cats = " ".join(f"{c} {v['accuracy']:.3f}" for c, v in fit.items() if c != "pooled")
+    pooled = fit["pooled"]
+    print(f"[{i}] {cand}: objective {value:.3f} acc {pooled['accuracy']:.3f} P {pooled['precision']:.3f} "
+          f"R {pooled['recall']:.3f} ({cats}) {rep.get('grasps_per_second', float('nan')):.1f} grasps/s", flush=True)
+
+
+def _report_best(done: list[dict]) -> None:
     ranked = sorted(done, key=lambda r: r["objective"], reverse=True)
     for r in ranked[:5]:
         fit = r["halves"]["fit"]
