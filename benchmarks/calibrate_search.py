@@ -71,29 +71,32 @@ def space(trial) -> dict:
 
 
 #: ``--space local``: (name, low, high, log scale) of each constant searched around today's defaults; every other
-#: field keeps its default. ``shake_scale`` multiplies both shake amplitudes (the translation's and the rotation's).
+#: field keeps its default. ``shake_scale`` multiplies both shake amplitudes of :data:`SHAKE_REFERENCE`.
 LOCAL = [
     ("close_speed", 0.02, 0.12, True),
-    ("friction_creep_time", 0.03, 0.4, True),
+    ("friction_creep_time", 0.02, 0.4, True),
     ("friction_creep_power", 0.0, 2.0, False),
     ("grip_force", 0.5, 3.0, True),
-    ("contact_depth", 7e-5, 4e-4, True),
+    ("contact_depth", 5e-5, 4e-4, True),
     ("contact_friction", 0.7, 3.0, True),
-    ("contact_damping", 0.25, 1.0, False),
+    ("contact_damping", 0.15, 1.0, False),
     ("object_normal_max_tilt", 0.8, 1.25, False),
     ("finger_edge_radius", 0.001, 0.004, False),
     ("shake_scale", 0.5, 4.0, True),
 ]
 
 
+#: the shake amplitudes ``shake_scale`` multiplies: FleX's peak accelerations at 2 Hz (5 mm, 0.049 rad; the defaults
+#: when the local log began)
+SHAKE_REFERENCE = (0.005, 0.049)
+
+
 def local_space(trial) -> dict:
     """One candidate of ``--space local``: the constants of :data:`LOCAL`, as ``ShakeConfig`` overrides."""
-    from sim import ShakeConfig
-
     c = {name: trial.suggest_float(name, lo, hi, log=log) for name, lo, hi, log in LOCAL}
     scale = c.pop("shake_scale")
-    d = ShakeConfig()
-    c["shake_amplitude"], c["rotation_amplitude"] = d.shake_amplitude * scale, d.rotation_amplitude * scale
+    c["shake_amplitude"], c["rotation_amplitude"] = SHAKE_REFERENCE[0] * scale, SHAKE_REFERENCE[1] * scale
+    c["friction_scale"] = 1.0  # contact_friction is the coefficient itself, as when the log began
     return c
 
 
@@ -102,8 +105,9 @@ def local_defaults() -> dict:
     from sim import ShakeConfig
 
     d = ShakeConfig()
-    out = {name: (1.0 if name == "shake_scale" else getattr(d, name)) for name, *_ in LOCAL}
-    out["contact_friction"] = 1.0 if d.contact_friction is None else d.contact_friction  # None: the object's 1.0
+    out = {name: (d.shake_amplitude / SHAKE_REFERENCE[0] if name == "shake_scale" else getattr(d, name)) for name, *_ in LOCAL}
+    # the coefficient itself (the candidates set friction_scale=1): the object's 1.0, or contact_friction, scaled
+    out["contact_friction"] = (1.0 if d.contact_friction is None else d.contact_friction) * d.friction_scale
     return out
 
 

@@ -12,7 +12,8 @@ __all__ = ["ADDED_FIELDS", "ShakeConfig"]
 #: ``ShakeConfig`` fields added after configurations began to be recorded (calibration models' ``sim_config``,
 #: the benchmarks' caches), each with the value that a record made before the field existed stands for
 ADDED_FIELDS = {"rotation_pivot": None, "shake_axis": "approach", "gravity": 0.0, "torsion_length": None, "contact_normal": "hand",
-                "hand_mass": None, "friction_creep_time": None, "friction_creep_power": 0.0}
+                "hand_mass": None, "friction_creep_time": None, "friction_creep_power": 0.0,
+                "friction_scale": 1.0}
 
 
 @dataclass(frozen=True)
@@ -33,8 +34,9 @@ class ShakeConfig:
             thin object goes on closing).
         settle_time: hold after closing, before the shake (s).
         shake_time: duration of each of the two shake phases (s).
-        close_speed: finger speed of the velocity controller while closing (m/s, per finger). Default 0.05 since
-            2026-12-21 (0.2 before; FleX's Grasping scene: 0.02): closing slowly, the first finger pushes the
+        close_speed: finger speed of the velocity controller while closing (m/s, per finger). Default 0.03 since
+            the twelfth session, with the other constants searched together; 0.05 from the ninth (0.2 before; FleX's
+            Grasping scene: 0.02): closing slowly, the first finger pushes the
             object across and the squeeze builds while the friction creeps, so the object slides and turns while
             closing about as much as FleX's do (median 0.29 rad and 18 mm on the fit half, FleX 0.33 rad and 21 mm;
             at 0.2 m/s 0.21 rad and 11 mm), and a grasp the squeeze pushes out is lost (``docs/sim.md``, "Slow
@@ -56,23 +58,28 @@ class ShakeConfig:
             grows with the grip.
         shake_amplitude: peak amplitude of the translation along the approach axis (m): the hand follows
             ``amplitude * sin(2 pi f s) * sin^2(pi s / shake_time)``, so it starts and ends each phase at
-            rest (no jolt, whatever the frequency). Default 5 mm at 2 Hz since 2026-12-21 (3 cm at 3 Hz
-            before): FleX's shake's peak acceleration, 0.79 m/s^2 (its +-2 cm at 1 Hz), in a quarter of its
-            time; a shake this gentle loosens little (``docs/sim.md``).
+            rest (no jolt, whatever the frequency). Default 3.2 mm at 2 Hz since the twelfth session (the
+            constants searched together), 0.64 of FleX's shake's peak acceleration (0.79 m/s^2, its +-2 cm at
+            1 Hz); 5 mm, FleX's peak, from the ninth session (3 cm at 3 Hz before). A shake this gentle loosens
+            little: what loses grasps is the squeeze held over time (``docs/sim.md``).
         shake_frequency: frequency of both shake motions (Hz).
         rotation_amplitude: peak amplitude of the rotation about the finger-joint axis (rad), with the
-            same window. Default 0.049 rad (about pi/64) at 2 Hz since 2026-12-21 (0.5 rad at 3 Hz before): FleX's
-            peak angular acceleration, 7.7 rad/s^2 (its +-pi/16 at 1 Hz).
+            same window. Default 0.031 rad at 2 Hz since the twelfth session, 0.64 of FleX's peak angular
+            acceleration (7.7 rad/s^2, its +-pi/16 at 1 Hz); 0.049 rad, FleX's peak, from the ninth session
+            (0.5 rad at 3 Hz before).
         contact_depth: penetration (m) at which a contact patch of ``contact_area`` carries the grip force
-            (the default gives a contact frequency of 400 rad/s at the default grip acceleration):
+            (default 0.1 mm since the twelfth session, 0.1875 mm before, which gave a contact frequency of
+            400 rad/s at the default grip acceleration; a stiffer contact creeps less for a given creep time):
             each surface point carries stiffness ``grip / contact_depth * a / contact_area`` (``grip`` the
             force the fingers stop at, ``a`` the surface area per point), so stiffness does not depend on the
             number of points, and a grip sinks the fingers in by about the same depth on every object.
         contact_area: the contact patch area the depth refers to (m^2).
         max_contact_phase: the time step is at most this over the contact's natural frequency
             ``sqrt(grip / (mass * contact_depth))`` (explicit integration stays stable and accurate), and at
-            most ``dt``.
-        contact_damping: damping ratio of the penalty contact.
+            most ``dt``. Default 0.6 since the twelfth session (0.4 before): the same agreement with FleX (fit
+            half 0.880 against 0.881 at 0.5), 1.2 times the speed.
+        contact_damping: damping ratio of the penalty contact (default 0.25 since the twelfth session, 0.5
+            before).
         friction_stiffness_ratio: spring-Coulomb friction: each contact point carries a tangential spring
             (stiffness and damping this ratio times the normal ones) that sticks until its force reaches
             ``mu * f_n``, then slides on the friction cone.
@@ -139,7 +146,8 @@ class ShakeConfig:
             normal (a flat pad pushes along its own normal). Against FleX (check half, 200 grasps per file,
             the vote): 0.765 against 0.737 (``docs/sim.md``, "Contact normals").
         object_normal_max_tilt: with ``contact_normal="object"``, the largest angle between the object's
-            surface normal and the box face's normal at which the object's is used (rad; default 60 degrees):
+            surface normal and the box face's normal at which the object's is used (rad; default 52 degrees
+            since the twelfth session, 60 before):
             a face turned further (a rim's top, a blade's edge) is pushed along the box face's normal.
         hand_mass: None (default): the hand is kinematic, exactly on its scheduled pose. If set, the hand
             (palm and fingers, one rigid body with its centre of mass at the hand frame's origin) is a
@@ -157,7 +165,9 @@ class ShakeConfig:
             instead of sticking for good: as an iterative solver's static friction (FleX's) gives way slowly
             under a sustained load. A patch's stiffness grows with its area, so a small patch on a curved
             surface (a mug's body across the pads) creeps out where a flat face (a blade) barely moves. Default
-            0.1 s since the ninth session (2026-12-21), with the slow closing and the gentle shake: the squeeze held
+            0.04 s at the full cone since the twelfth session, with ``friction_creep_power`` 0.4, the stiffer
+            contact and the slower closing (check half 0.838 against 0.820: ``docs/sim.md``, "The constants
+            searched together"); 0.1 s from the ninth session (2026-12-21), with the slow closing and the gentle shake: the squeeze held
             for 1.85 s then loses about as many grasps as FleX's 8 s do (against FleX, check half, 300 grasps per
             file, one run: 0.820 against the eighth session's 0.800; ``docs/sim.md``, "Slow closing and FleX's
             gentle shake"); 0.3 s with the fast closing and brisk shake before it (0.800 against 0.776 without
@@ -166,26 +176,30 @@ class ShakeConfig:
             |spring force| / (mu f_n)``, as ``s ** power``: each step the spring relaxes by ``exp(-dt / time * s **
             power)``, so a contact loaded near its cone (a curved surface squeezed off its widest line) creeps out
             fast and one loaded lightly (a blade held on its edges, where nothing pushes sideways until it tilts)
-            holds. 0 (default): the same rate at any load. With 2 and 0.02 s: fit half 0.864 against the default's
-            0.862, check half 0.820 against 0.820 with the knives 0.922 against 0.909, but the calibrated labels on
-            its outcomes 0.846 against 0.852 (300 grasps per file; ``docs/sim.md``): an option.
+            holds. Default 0.4 since the twelfth session, found with the other constants (0 before: the same rate
+            at any load). Earlier, alone with 2 and 0.02 s: fit half 0.864 against the default's 0.862, check half
+            0.820 against 0.820 (300 grasps per file; ``docs/sim.md``).
+        friction_scale: every hand contact's Coulomb coefficient is the object's friction (or
+            ``contact_friction``) times this (default 0.75 since the twelfth session, found with the other
+            constants; 1 before): less than the nominal coefficient, as an iterative solver's friction that has
+            not converged holds less than its cone. The object's own friction still counts.
     """
 
     dt: float = 1e-3
     close_margin: float = 1.0
     settle_time: float = 0.05
     shake_time: float = 0.5
-    close_speed: float = 0.05
+    close_speed: float = 0.03
     grip_acceleration: float = 30.0
     grip_force: float | None = 1.0
     max_grip_acceleration: float = 1000.0
-    shake_amplitude: float = 0.005
+    shake_amplitude: float = 0.0032
     shake_frequency: float = 2.0
-    rotation_amplitude: float = 0.049
-    contact_depth: float = 1.875e-4
+    rotation_amplitude: float = 0.031
+    contact_depth: float = 1e-4
     contact_area: float = 1e-3
-    max_contact_phase: float = 0.4
-    contact_damping: float = 0.5
+    max_contact_phase: float = 0.6
+    contact_damping: float = 0.25
     friction_stiffness_ratio: float = 0.5
     finger_tip_inset: float = 0.0
     finger_margin: float = 0.0
@@ -209,13 +223,14 @@ class ShakeConfig:
     gravity: float = 0.0
     torsion_length: float | None = None
     contact_normal: Literal["hand", "object"] = "object"
-    object_normal_max_tilt: float = float(np.pi / 3)
+    object_normal_max_tilt: float = float(np.radians(52.0))
     hand_mass: float | None = None
     hand_inertia: float = 10.0
     hand_drive_frequency: float = 50.0
     hand_drive_damping: float = 1.0
-    friction_creep_time: float | None = 0.1
-    friction_creep_power: float = 0.0
+    friction_creep_time: float | None = 0.04
+    friction_creep_power: float = 0.4
+    friction_scale: float = 0.75
 
     def __post_init__(self) -> None:
         if self.squeeze not in ("until_grip", "motor"):

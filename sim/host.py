@@ -195,7 +195,7 @@ def _hand_body_contact(obj: _Object, config: ShakeConfig, gripper: Gripper, k_po
     body.mass = float(obj.mass)
     body.inertia_body = wp.mat33(*np.asarray(obj.inertia, dtype=np.float32).reshape(-1))
     body.inertia_body_inv = wp.mat33(*np.linalg.inv(obj.inertia).astype(np.float32).reshape(-1))
-    body.mu = float(obj.friction if config.contact_friction is None else config.contact_friction)
+    body.mu = float(obj.friction if config.contact_friction is None else config.contact_friction) * config.friction_scale
     contact = _kernels.Contact()
     contact.k_point, contact.c_point = float(k_point), float(c_point)
     contact.friction_k = float(k_point * config.friction_stiffness_ratio)

@@ -14,7 +14,10 @@ from sim import ShakeConfig, shake  # noqa: E402
 # about the grasp centre with 0.3 s of creep (the defaults until 2026-12-21; the default protocol's own test says so)
 OLD_SCHEDULE = dict(close_speed=0.2, close_margin=1.25, shake_amplitude=0.03, shake_frequency=3.0, rotation_amplitude=0.5,
                     rotation_pivot=None, friction_creep_time=0.3, friction_creep_power=0.0)
-CFG = ShakeConfig(cloud_points=6000, points=512, trials=1, squeeze="until_grip", grip_force=None, **OLD_SCHEDULE)
+# and the contact of those days (the defaults until the twelfth session, 2026-12-21)
+OLD_CONTACT = dict(contact_depth=1.875e-4, contact_damping=0.5, max_contact_phase=0.4, object_normal_max_tilt=float(np.pi / 3),
+                   friction_scale=1.0)
+CFG = ShakeConfig(cloud_points=6000, points=512, trials=1, squeeze="until_grip", grip_force=None, **OLD_SCHEDULE, **OLD_CONTACT)
 
 
 @dataclasses.dataclass
@@ -57,6 +60,9 @@ def test_box_across_parallel_faces_holds_and_slips_without_friction():
     slick = shake(Body(CUBE, friction=0.0), T[:1], config=CFG)
     assert slick["object_in_gripper"].tolist() == [0]
     assert slick["object_motion_during_shaking_linear"][0] > 0.01  # left behind by the hand
+    # friction_scale multiplies the object's friction: scaled to nothing, the rough cube is as slick
+    scaled = shake(Body(CUBE), T[:1], config=dataclasses.replace(CFG, friction_scale=1e-6))
+    assert scaled["object_in_gripper"].tolist() == [0] and scaled["object_motion_during_shaking_linear"][0] > 0.01
 
 
 def test_flex_preset_holds_a_squeezed_cube_and_drops_a_slick_one():
@@ -175,10 +181,10 @@ def test_static_friction_creeps_under_a_sustained_load():
 def test_contact_constants_follow_the_grip():
     """Stiffness sinks a patch of contact_area by contact_depth under the grip; with a grip in newtons, light
     objects are squeezed at most mass * max_grip_acceleration and integrated with shorter steps, never
-    longer than dt; a grip proportional to mass (the default until 2026-12-20) gives 400 rad/s and 1 ms steps on
-    every object."""
+    longer than dt; a grip proportional to mass (the default until 2026-12-20) gives the same contact frequency on
+    every object, sqrt(grip_acceleration / contact_depth) (400 rad/s with the contact of those days), and 1 ms steps."""
     assert ShakeConfig().grip_force == 1.0 and ShakeConfig().squeeze == "motor" and ShakeConfig().trials == 1
-    for c in (ShakeConfig(grip_force=None), ShakeConfig()):
+    for c in (ShakeConfig(grip_force=None), ShakeConfig(), ShakeConfig(grip_force=None, **OLD_CONTACT)):
         for mass in (1e-4, 1e-3, 0.0158, 0.5, 5.0):
             grip, k, damping, dt = c.contact(mass)
             expected = mass * c.grip_acceleration if c.grip_force is None else min(c.grip_force, mass * c.max_grip_acceleration)
@@ -188,7 +194,9 @@ def test_contact_constants_follow_the_grip():
             assert damping == pytest.approx(2 * c.contact_damping * mass * omega)
             assert dt <= c.dt and dt * omega <= c.max_contact_phase * (1 + 1e-12)
             if c.grip_force is None:
-                assert omega == pytest.approx(400.0) and dt == c.dt
+                assert omega == pytest.approx(np.sqrt(c.grip_acceleration / c.contact_depth)) and dt == c.dt
+                if c.contact_depth == OLD_CONTACT["contact_depth"]:
+                    assert omega == pytest.approx(400.0)
     newton = ShakeConfig(grip_force=1.0)
     assert newton.contact(1e-4)[3] < newton.contact(5.0)[3]
 
@@ -429,8 +437,8 @@ def test_a_squeezed_wedge_squirts_out_along_its_faces_normals():
 
 
 def test_the_default_protocol_squeezes_out_a_grasp_held_at_the_fingertips_edge():
-    """The default protocol (since 2026-12-21: slow closing at 0.05 m/s, the drive on at 1 N, static friction that
-    creeps in 0.1 s, FleX's gentle shake): a cylinder across the pads whose widest line lies 6 mm inside the
+    """The default protocol (since 2026-12-21: slow closing, 0.03 m/s since the twelfth session, the drive on at 1 N,
+    static friction that creeps, in 0.04 s at the full cone since then, a gentle shake): a cylinder across the pads whose widest line lies 6 mm inside the
     fingertips is held in place; one whose widest line lies at the fingertips' rounded edge is pushed out past the
     tips by the squeeze while the fingers close (FleX's grasps move and turn while closing as well) and is lost.
     Without the creep static friction holds that one in place; with the fast closing and brisk shake before it
@@ -440,7 +448,7 @@ def test_the_default_protocol_squeezes_out_a_grasp_held_at_the_fingertips_edge()
     tip = panda().finger_z[1] - panda().tcp_depth  # the fingertips lie this far beyond the grasp centre
     inside, at_tip = _grasp(tip - 0.006)[None], _grasp(tip)[None]  # the cylinder's axis at object z = 0
     default = ShakeConfig(cloud_points=6000, points=512)
-    assert default.close_speed == 0.05 and default.friction_creep_time == 0.1 and default.rotation_pivot == 0.0
+    assert default.close_speed == 0.03 and default.friction_creep_time == 0.04 and default.rotation_pivot == 0.0
     out = {}
     for name, T, cfg in (("inside", inside, default), ("at the tip", at_tip, default),
                          ("no creep", at_tip, dataclasses.replace(default, friction_creep_time=None)),
