@@ -12,7 +12,7 @@ here: quote it with ``bench_calibrate.py --half check`` for the chosen constants
 
 ``--space global`` (the default) searches the FleX-protocol switches and the constants over wide ranges;
 ``--space local`` searches today's model family only (the drive kept on at a grip in newtons, the object's
-contact normals, the friction creep, the short schedule at FleX's peak accelerations) around the defaults, whose
+contact normals, the friction creep, the slow closing and the short, gentle shake) around the defaults, whose
 measurement is its first candidate. A log holds one space's candidates (each line names its space).
 
 Needs ``optuna`` (``pip install optuna``; a benchmark's dependency, not the package's).
@@ -175,21 +175,27 @@ def main() -> None:
     waiting = optuna.trial.TrialState.WAITING
     while sum(t.state != waiting for t in study.trials) < args.candidates:  # enqueued ones count once measured
         trial = study.ask()
-        cand = space(trial)
-        try:
-            rep = evaluate(cand, args.num, args.trials, args.sources)
-        except subprocess.CalledProcessError as e:
-            study.tell(trial, state=optuna.trial.TrialState.FAIL)
-            print(f"{cand}: failed ({e})", flush=True)
-            continue
-        value = objective_of(rep)
-        study.tell(trial, value)
-        rep.update(overrides=cand, params=trial.params, objective=value)
-        with log.open("a") as f:
-            f.write(json.dumps(rep) + "\n")
-        done.append(rep)
-        _report_candidate(len(done), cand, value, rep)
+        _measure(study, trial, space(trial), args, log, done, {})
     _report_best(done)
+
+
+def _measure(study, trial, cand: dict, args, log: Path, done: list[dict], extra: dict) -> None:
+    """One candidate: run it, tell the study, append its line (with ``extra``) to the log and to ``done``."""
+    import optuna
+
+    try:
+        rep = evaluate(cand, args.num, args.trials, args.sources)
+    except subprocess.CalledProcessError as e:
+        study.tell(trial, state=optuna.trial.TrialState.FAIL)
+        print(f"{cand}: failed ({e})", flush=True)
+        return
+    value = objective_of(rep)
+    study.tell(trial, value)
+    rep.update(**extra, overrides=cand, params=trial.params, objective=value)
+    with log.open("a") as f:
+        f.write(json.dumps(rep) + "\n")
+    done.append(rep)
+    _report_candidate(len(done), cand, value, rep)
 
 
 def _local_search(study, done: list[dict], log: Path, args) -> None:
@@ -204,20 +210,7 @@ def _local_search(study, done: list[dict], log: Path, args) -> None:
         study.enqueue_trial(local_defaults())
     while len(done) < args.candidates:
         trial = study.ask()
-        cand = local_space(trial)
-        try:
-            rep = evaluate(cand, args.num, args.trials, args.sources)
-        except subprocess.CalledProcessError as e:
-            study.tell(trial, state=optuna.trial.TrialState.FAIL)
-            print(f"{cand}: failed ({e})", flush=True)
-            continue
-        value = objective_of(rep)
-        study.tell(trial, value)
-        rep.update(space="local", overrides=cand, params=trial.params, objective=value)
-        with log.open("a") as f:
-            f.write(json.dumps(rep) + "\n")
-        done.append(rep)
-        _report_candidate(len(done), cand, value, rep)
+        _measure(study, trial, local_space(trial), args, log, done, {"space": "local"})
     _report_best(done)
 
 
