@@ -130,7 +130,7 @@ def test_model_file_round_trips_and_refuses_damage(tmp_path):
                      "sim_config": {"contact_normal": "object", "squeeze": "motor", "grip_force": 1.0}}), "friction_creep_time=None"),
         # fitted on the outcomes of the protocol before 2026-12-21 (fast closing, brisk shake, 0.3 s of creep)
         (json.dumps({**d, "sim_inputs": ["success_fraction"], "sim_config": {**asdict(ShakeConfig()), "close_speed": 0.2,
-                     "friction_creep_time": 0.3, "trials": 3}}), r"close_speed=0\.2 \(now 0\.05\), friction_creep_time=0\.3"),
+                     "friction_creep_time": 0.3, "trials": 3}}), r"close_speed=0\.2 \(now 0\.03\), friction_creep_time=0\.3"),
     ]:
         bad.write_text(text)
         with pytest.raises(CalibrationError, match=words) as e:
