@@ -167,10 +167,10 @@ class ShakeConfig:
             surface (a mug's body across the pads) creeps out where a flat face (a blade) barely moves. Default
             0.04 s at the full cone since the twelfth session, with ``friction_creep_power`` 0.4, the stiffer
             contact and the slower closing (check half 0.838 against 0.820: ``docs/sim.md``, "The constants
-            searched together"); 0.1 s from the ninth session (2026-12-21), with the slow closing and the gentle shake: the squeeze held
-            for 1.85 s then loses about as many grasps as FleX's 8 s do (against FleX, check half, 300 grasps per
-            file, one run: 0.820 against the eighth session's 0.800; ``docs/sim.md``, "Slow closing and FleX's
-            gentle shake"); 0.3 s with the fast closing and brisk shake before it (0.800 against 0.776 without
+            searched together"); 0.1 s from the ninth session (2026-12-21), with the slow closing and the gentle
+            shake: the squeeze held for 1.85 s then loses about as many grasps as FleX's 8 s do (against FleX,
+            check half, 300 grasps per file, one run: 0.820 against the eighth session's 0.800; ``docs/sim.md``,
+            "Slow closing and FleX's gentle shake"); 0.3 s with the fast closing and brisk shake before it (0.800 against 0.776 without
             creep; "Friction creep"); None: no creep (the default until the eighth session).
         friction_creep_power: if > 0, the creep's rate grows with the load's share of the friction cone, ``s =
             |spring force| / (mu f_n)``, as ``s ** power``: each step the spring relaxes by ``exp(-dt / time * s **

@@ -438,8 +438,8 @@ def test_a_squeezed_wedge_squirts_out_along_its_faces_normals():
 
 def test_the_default_protocol_squeezes_out_a_grasp_held_at_the_fingertips_edge():
     """The default protocol (since 2026-12-21: slow closing, 0.03 m/s since the twelfth session, the drive on at 1 N,
-    static friction that creeps, in 0.04 s at the full cone since then, a gentle shake): a cylinder across the pads whose widest line lies 6 mm inside the
-    fingertips is held in place; one whose widest line lies at the fingertips' rounded edge is pushed out past the
+    static friction that creeps, in 0.04 s at the full cone since then, a gentle shake): a cylinder across the pads
+    whose widest line lies 6 mm inside the fingertips is held in place; one whose widest line lies at the fingertips' rounded edge is pushed out past the
     tips by the squeeze while the fingers close (FleX's grasps move and turn while closing as well) and is lost.
     Without the creep static friction holds that one in place; with the fast closing and brisk shake before it
     barely moves while closing."""
