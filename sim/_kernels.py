@@ -145,7 +145,8 @@ class Contact:
     spring's, the touch distance (m), the finger margin (m) and edge radius (m), the distance beyond which
     a point is skipped (m), the torsion length (m; < 0: off): a finger's friction torque about its pad's
     normal is capped at ``mu * normal force * torsion``, and the cosine above which a point's force follows the
-    object's surface normal rather than the box face's (< -1: never)."""
+    object's surface normal rather than the box face's (< -1: never); the creep factor per step and its power;
+    the rolling and torsional friction coefficients (m; < 0: off): see :func:`angular_friction`."""
 
     k_point: float
     c_point: float
@@ -159,6 +160,8 @@ class Contact:
     object_normal: float
     creep: float
     creep_power: float
+    rolling: float
+    twisting: float
 
 
 @wp.struct
@@ -451,6 +454,33 @@ def contact_forces(
 
 
 @wp.func
+def angular_friction(body: Body, contact: Contact, qe: wp.quat, we: wp.vec3, hq: wp.quat, hw: wp.vec3, torque: wp.vec3, load: float, dt: float):
+    """The rolling and torsional friction torque on the object (N m, world frame): the torque that, with the
+    other torques on it (``torque``), would stop its rotation relative to the hand within the step, capped
+    about the pads' normal (gripper x) at ``contact.twisting * load`` and in the pads' plane (gripper y, z)
+    at ``contact.rolling * load``, where ``load`` is the fingers' summed normal force (N); a coefficient < 0
+    contributes nothing."""
+    rot = wp.quat_to_matrix(qe)
+    inertia = rot * body.inertia_body * wp.transpose(rot)
+    need = wp.quat_rotate_inv(hq, -(inertia * (we - hw)) * (1.0 / dt) - torque)  # hand frame
+    tx = float(0.0)
+    if contact.twisting > 0.0:
+        cap = contact.twisting * load
+        tx = wp.clamp(need[0], -cap, cap)
+    ty = float(0.0)
+    tz = float(0.0)
+    if contact.rolling > 0.0:
+        cap = contact.rolling * load
+        m = wp.sqrt(need[1] * need[1] + need[2] * need[2])
+        scale = float(1.0)
+        if m > cap:
+            scale = cap / m
+        ty = need[1] * scale
+        tz = need[2] * scale
+    return wp.quat_rotate(hq, wp.vec3(tx, ty, tz))
+
+
+@wp.func
 def integrate(body: Body, xe: wp.vec3, qe: wp.quat, ve: wp.vec3, we: wp.vec3, force: wp.vec3, torque: wp.vec3, dt: float):
     """One semi-implicit Euler step of the free object (world inertia from the body inertia, gyroscopic term
     included): the new position, orientation, velocity and angular velocity."""
@@ -527,6 +557,9 @@ def step(hand: Hand, body: Body, contact: Contact, schedule: Schedule, cloud: Cl
     ve = state.v[e]
     we = state.w[e]
     force, torque, fr, fl, tr, tl, collided = contact_forces(hand, body, contact, cloud, state, e, hq, hx, hv, hw, s, ds, xe, qe, ve, we, dt)
+    # rolling and torsional friction on top of the patch's (off by default); the hand feels its reaction too
+    if (contact.rolling > 0.0 or contact.twisting > 0.0) and fr + fl > 0.0:
+        torque = torque + angular_friction(body, contact, qe, we, hq, hw, torque, fr + fl, dt)
     if hand.mass > 0.0:
         hx, hq, hu, hw = drive_hand(hand, hx, hq, hu, hw, tq, tx, tv, tw, xe, force, torque, dt)
         state.hand_x[e] = hx

@@ -13,7 +13,7 @@ __all__ = ["ADDED_FIELDS", "ShakeConfig"]
 #: the benchmarks' caches), each with the value that a record made before the field existed stands for
 ADDED_FIELDS = {"rotation_pivot": None, "shake_axis": "approach", "gravity": 0.0, "torsion_length": None, "contact_normal": "hand",
                 "hand_mass": None, "friction_creep_time": None, "friction_creep_power": 0.0,
-                "friction_scale": 1.0}
+                "friction_scale": 1.0, "rolling_friction": None, "torsional_friction": None}
 
 
 @dataclass(frozen=True)
@@ -137,6 +137,12 @@ class ShakeConfig:
             centre of pressure) is capped at ``mu * normal force * torsion_length`` (m), as a solver with
             point contacts and a torsional friction coefficient carries it; None (default): the patch's points
             carry it, each with its own Coulomb friction.
+        rolling_friction, torsional_friction: if set (m), a friction torque on the object at the fingers, on top
+            of what the patch's points carry: it opposes the object's rotation relative to the hand about the
+            axes in the pads' plane (rolling: gripper y and z) and about the pads' normal (torsion: gripper x),
+            up to the coefficient times the fingers' summed normal force, as a solver's torsional and rolling
+            friction coefficients (MuJoCo's, in metres) carry it at point contacts. FleX's Grasping scene sets
+            0.5 for both on every shape, in its own units. None (default): none.
         contact_normal: the direction of each surface point's normal force. ``"object"`` (default since
             2026-12-20): minus the object's surface normal at the point (its mesh face's), where that lies within
             ``object_normal_max_tilt`` of the outward normal of the hand box's nearest face, else that face's
@@ -231,6 +237,8 @@ class ShakeConfig:
     friction_creep_time: float | None = 0.04
     friction_creep_power: float = 0.4
     friction_scale: float = 0.75
+    rolling_friction: float | None = None
+    torsional_friction: float | None = None
 
     def __post_init__(self) -> None:
         if self.squeeze not in ("until_grip", "motor"):
@@ -244,7 +252,7 @@ class ShakeConfig:
         if self.success_test not in ("touch", "opening"):
             raise ValueError(f"ShakeConfig.success_test must be 'touch' or 'opening', got {self.success_test!r}")
         for k, v in asdict(self).items():
-            if k in ("seed", "finger_tip_inset", "finger_margin", "finger_edge_radius", "squeeze", "success_test", "rotation_pivot", "shake_axis", "gravity", "torsion_length", "contact_normal", "hand_drive_damping", "friction_creep_power") or (
+            if k in ("seed", "finger_tip_inset", "finger_margin", "finger_edge_radius", "squeeze", "success_test", "rotation_pivot", "shake_axis", "gravity", "torsion_length", "contact_normal", "hand_drive_damping", "friction_creep_power", "rolling_friction", "torsional_friction") or (
                 k in ("grip_force", "contact_friction", "torsion_length", "hand_mass", "friction_creep_time") and v is None
             ):
                 continue
@@ -254,6 +262,10 @@ class ShakeConfig:
             raise ValueError(f"ShakeConfig.gravity must be >= 0 (m/s^2), got {self.gravity}")
         if self.torsion_length is not None and not (np.isfinite(self.torsion_length) and self.torsion_length >= 0):
             raise ValueError(f"ShakeConfig.torsion_length must be None or >= 0 (m), got {self.torsion_length}")
+        for k in ("rolling_friction", "torsional_friction"):
+            v = getattr(self, k)
+            if v is not None and not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"ShakeConfig.{k} must be None or >= 0 (m), got {v}")
         if not (np.isfinite(self.friction_creep_power) and self.friction_creep_power >= 0):
             raise ValueError(f"ShakeConfig.friction_creep_power must be >= 0, got {self.friction_creep_power}")
         for k in ("hand_mass", "hand_inertia", "hand_drive_frequency"):

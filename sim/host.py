@@ -207,6 +207,8 @@ def _hand_body_contact(obj: _Object, config: ShakeConfig, gripper: Gripper, k_po
     contact.object_normal = float(np.cos(config.object_normal_max_tilt)) if config.contact_normal == "object" else -2.0
     contact.creep = 1.0 if config.friction_creep_time is None else float(np.exp(-dt / config.friction_creep_time))
     contact.creep_power = float(config.friction_creep_power)
+    contact.rolling = -1.0 if config.rolling_friction is None else float(config.rolling_friction)
+    contact.twisting = -1.0 if config.torsional_friction is None else float(config.torsional_friction)
     return hand, body, contact
 
 

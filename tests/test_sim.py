@@ -150,11 +150,64 @@ def test_gravity_turns_a_bar_held_off_centre_only_without_torsional_friction():
     T[1, 3] = 0.06
     still = dataclasses.replace(CFG, shake_amplitude=1e-9, rotation_amplitude=1e-9, shake_time=0.06)
     turned = {}
-    for name, kw in (("patch", dict(gravity=9.81)), ("free", dict(gravity=9.81, torsion_length=0.0)), ("weightless", dict(torsion_length=0.0))):
+    # torsional_friction gives the fingers a friction torque about the closing axis again, up to the coefficient
+    # times their normal force: 5 cm x about 2.9 N holds gravity's 0.028 N m here, 0.5 mm x 2.9 N does not
+    for name, kw in (("patch", dict(gravity=9.81)), ("free", dict(gravity=9.81, torsion_length=0.0)), ("weightless", dict(torsion_length=0.0)),
+                     ("twist", dict(gravity=9.81, torsion_length=0.0, torsional_friction=0.05)),
+                     ("weak twist", dict(gravity=9.81, torsion_length=0.0, torsional_friction=0.0005))):
         out = shake(Body(bar), T[None], config=dataclasses.replace(still, **kw))
         assert out["object_in_gripper"].tolist() == [1] and out["non_finite"].sum() == 0
         turned[name] = out["object_motion_during_shaking_angular"][0]
     assert turned["free"] > 0.6 and turned["patch"] < 0.3 and turned["weightless"] < 0.3
+    assert turned["twist"] < 0.05 and turned["weak twist"] > 0.6
+
+
+def test_angular_friction_stops_the_relative_rotation_up_to_its_caps():
+    """The rolling and torsional friction torque (``sim._kernels.angular_friction``), run in a Warp kernel: below
+    its caps it is the torque that stops the object's rotation relative to the hand within the step (net of the
+    other torques on it); above them it is capped about the pads' normal (gripper x) at ``twisting * load`` and
+    in the pads' plane (gripper y, z) at ``rolling * load``, in the direction of that torque, whatever the
+    hand's and the object's orientations."""
+    import warp as wp
+    from scipy.spatial.transform import Rotation
+
+    from labels.warp_init import init_warp
+    from sim import _kernels
+
+    init_warp()
+
+    @wp.kernel
+    def run(body: _kernels.Body, contact: _kernels.Contact, qe: wp.quat, we: wp.vec3, hq: wp.quat, hw: wp.vec3,
+            torque: wp.vec3, load: float, dt: float, out: wp.array(dtype=wp.vec3)):
+        out[0] = _kernels.angular_friction(body, contact, qe, we, hq, hw, torque, load, dt)
+
+    inertia = np.diag([2e-5, 3e-5, 4e-5])
+    qo, qh = Rotation.from_rotvec([0.3, -0.5, 0.9]), Rotation.from_rotvec([-1.1, 0.2, 0.4])
+    we, hw, other, dt = np.array([0.4, -0.2, 0.7]), np.array([0.1, 0.1, -0.3]), np.array([1e-4, -2e-4, 5e-5]), 1e-3
+    body = _kernels.Body()
+    body.mass, body.mu = 0.05, 1.0
+    body.inertia_body = wp.mat33(*inertia.reshape(-1))
+    body.inertia_body_inv = wp.mat33(*np.linalg.inv(inertia).reshape(-1))
+    R = qo.as_matrix()
+    need = qh.inv().apply(-(R @ inertia @ R.T @ (we - hw)) / dt - other)  # hand frame
+
+    def torque(rolling, twisting, load=2.0):
+        c = _kernels.Contact()
+        c.rolling, c.twisting = rolling, twisting
+        out = wp.zeros(1, dtype=wp.vec3)
+        wp.launch(run, dim=1, inputs=[body, c, wp.quat(*qo.as_quat()), wp.vec3(*we), wp.quat(*qh.as_quat()), wp.vec3(*hw),
+                                      wp.vec3(*other), load, dt, out])
+        return qh.inv().apply(out.numpy()[0].astype(np.float64))  # hand frame
+
+    free = torque(1.0, 1.0)  # caps of 2 N m: far above what stopping the rotation needs
+    np.testing.assert_allclose(free, need, rtol=1e-4)
+    capped = torque(1e-4, 1e-5)  # caps of 0.2 mN m (rolling) and 0.02 mN m (torsion)
+    assert abs(capped[0]) == pytest.approx(2e-5, rel=1e-4) and np.sign(capped[0]) == np.sign(need[0])
+    assert np.linalg.norm(capped[1:]) == pytest.approx(2e-4, rel=1e-4)
+    np.testing.assert_allclose(capped[1:] / np.linalg.norm(capped[1:]), need[1:] / np.linalg.norm(need[1:]), atol=1e-5)
+    np.testing.assert_allclose(torque(-1.0, -1.0), 0.0)  # both off
+    only_rolling = torque(1.0, -1.0)
+    assert abs(only_rolling[0]) < 1e-7 * np.linalg.norm(need) and only_rolling[1:] == pytest.approx(need[1:], rel=1e-4)
 
 
 def test_static_friction_creeps_under_a_sustained_load():
@@ -339,6 +392,8 @@ def test_bad_device_is_a_clear_error():
     ({"shake_axis": "world_y"}, "shake_axis must be 'approach' or 'object_z'"),
     ({"gravity": -9.81}, "gravity must be >= 0"),
     ({"torsion_length": -0.001}, "torsion_length must be None or >= 0"),
+    ({"rolling_friction": -0.001}, "rolling_friction must be None or >= 0"),
+    ({"torsional_friction": float("nan")}, "torsional_friction must be None or >= 0"),
     ({"hand_mass": 0.0}, "hand_mass must be > 0"),
     ({"hand_mass": float("inf")}, "hand_mass must be finite"),
     ({"hand_drive_frequency": -1.0}, "hand_drive_frequency must be > 0"),
