@@ -16,8 +16,11 @@ majority-label baseline, for
   nearest other grasps of the same object (:func:`neighbour_vote`); it reads the judged object's labels.
 Speeds: the simulator's grasps/s (2 processes), and the calibration's (features + model) grasps/s.
 
-    python benchmarks/bench_calibrate.py [FILES or FOLDERS ...] [--num 200] [--fit-num N] [--half check|fit|all]
+    python benchmarks/bench_calibrate.py [FILES or FOLDERS ...] [--num 200] [--fit-num N] [--half check|fit|all|categories]
         [--trials K] [--set FIELD=VALUE ...] [--jobs 2] [--json OUT.json] [--cache DIR]
+
+``--half categories`` judges each category by models fitted on the other categories' files (both halves, ``--num``
+grasps per file for both): labels for a kind of object the models never saw, as a user's new category gets them.
 
 ``--set`` overrides ``ShakeConfig`` fields (e.g. ``--set grip_force=5``), so a search can drive it
 (``calibrate_search.py``). ``--half all`` prints the simulator alone on both halves (no models). ``--cache``
@@ -195,6 +198,32 @@ def model_figures(results: dict, train: list[Path], judged: list[Path], cats: di
     return out
 
 
+def held_out_categories(results: dict, cat_of: dict) -> dict:
+    """Each category judged by models fitted on the other categories' files; printed and returned by category
+    and pooled (every category's labels together)."""
+    cats = sorted(set(cat_of[f] for f in results))
+    print(f"== each of {len(cats)} categories judged by models fitted on the others")
+    pooled: dict[str, list] = {}
+    ref_all = []
+    out = {}
+    for c in cats:
+        mine = [f for f in results if cat_of[f] == c]
+        other = [f for f in results if cat_of[f] != c]
+        ref = _stack(results, mine, "flex")
+        labellers = {"sim": _stack(results, mine, "ours")}
+        labellers.update({k: v["labels"] for k, v in model_figures(results, other, mine, {}).items()})
+        out[c] = {name: figures(lab, ref) for name, lab in labellers.items()}
+        for name, fig in out[c].items():
+            print(line(f"held-out {c} ({len(mine)}) {name}", fig))
+            pooled.setdefault(name, []).append(labellers[name])
+        ref_all.append(ref)
+    ref = np.concatenate(ref_all)
+    out["pooled"] = {name: figures(np.concatenate(labs), ref) for name, labs in pooled.items()}
+    for name, fig in out["pooled"].items():
+        print(line(f"held-out pooled ({len(results)}) {name}", fig))
+    return out
+
+
 def apply_speed(model, path: Path, mesh_root: str | None, repeats: int = 3) -> tuple[int, float]:
     """Grasps/s of a geometry-only model applied to every grasp of one file in this process (ray caster,
     features, model; the median of ``repeats``), the way label-grasps applies it."""
@@ -218,7 +247,8 @@ def main() -> None:
     p.add_argument("--num", type=int, default=200, help="grasps per file judged (a fixed subsample; 2000: all)")
     p.add_argument("--fit-num", type=int, default=None, help="grasps per file the models are fitted on (default all, as "
                    "`scenegen calibrate` fits)")
-    p.add_argument("--half", choices=["fit", "check", "all"], default="check", help="the half judged (models fit on the other)")
+    p.add_argument("--half", choices=["fit", "check", "all", "categories"], default="check",
+                   help="the half judged (models fit on the other); categories: each category judged by models fitted on the others")
     p.add_argument("--trials", type=int, default=None, help="runs per grasp (default ShakeConfig.trials)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override a ShakeConfig field")
     p.add_argument("--jobs", type=int, default=2, help="files labelled at once (one process each; 1 on CUDA)")
@@ -239,6 +269,10 @@ def main() -> None:
         files = [(f, category_of(f), split_half(f)) for f in grasp_files(sources)]
     except GraspFileError as e:
         sys.exit(f"bench_calibrate: {e}")
+    if args.half == "categories":
+        args.sim_only = False
+        files = [(f, c, "categories") for f, c, _ in files]
+        args.fit_num = args.num
     judged_halves = ("fit", "check") if args.half == "all" else (args.half,)
     models = args.half != "all" and not args.sim_only
     # the judged half, and the other one too where the models are fitted on it
@@ -261,6 +295,9 @@ def main() -> None:
     report = {"overrides": overrides, "num": args.num, "fit_num": args.fit_num, "halves": {}, "models": {},
               "files": {f.name: {k: v for k, v in r.items() if k not in ("features", "sim")} for f, r in results.items()}}
     cat_of = {f: c for f, c, _ in files}
+    if args.half == "categories":
+        report["categories"] = held_out_categories(results, cat_of)
+        judged_halves = ()
     for half in judged_halves:
         mine = [f for f, _, h in files if h == half and f in results]
         other = [f for f, _, h in files if h != half and f in results]

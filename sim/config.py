@@ -152,8 +152,8 @@ class ShakeConfig:
             normal (a flat pad pushes along its own normal). Against FleX (check half, 200 grasps per file,
             the vote): 0.765 against 0.737 (``docs/sim.md``, "Contact normals").
         object_normal_max_tilt: with ``contact_normal="object"``, the largest angle between the object's
-            surface normal and the box face's normal at which the object's is used (rad; default 52 degrees
-            since the twelfth session, 60 before):
+            surface normal and the box face's normal at which the object's is used (rad; default 40 degrees
+            since the thirteenth session, 52 in the twelfth, 60 before):
             a face turned further (a rim's top, a blade's edge) is pushed along the box face's normal.
         hand_mass: None (default): the hand is kinematic, exactly on its scheduled pose. If set, the hand
             (palm and fingers, one rigid body with its centre of mass at the hand frame's origin) is a
@@ -229,7 +229,7 @@ class ShakeConfig:
     gravity: float = 0.0
     torsion_length: float | None = None
     contact_normal: Literal["hand", "object"] = "object"
-    object_normal_max_tilt: float = float(np.radians(52.0))
+    object_normal_max_tilt: float = float(np.radians(40.0))
     hand_mass: float | None = None
     hand_inertia: float = 10.0
     hand_drive_frequency: float = 50.0
