@@ -181,9 +181,14 @@ def _sim_columns(results: dict, files: list[Path]) -> dict:
     return {k: np.concatenate([np.asarray(results[f]["sim"][k]) for f in files]) for k in SIM_INPUTS + ("non_finite",)}
 
 
-def model_figures(results: dict, train: list[Path], judged: list[Path], cats: dict) -> dict:
-    """Fit the geometry-only and the calibrated model on ``train``; their labels on ``judged``, by category."""
+def model_figures(results: dict, train: list[Path], judged: list[Path]) -> dict:
+    """Fit the geometry-only and the calibrated model on ``train``; their labels on ``judged``. Nothing (an
+    empty dict, the reason printed) where no model can be fitted: every reference label in ``train`` the same."""
     y_train = _stack(results, train, "flex")
+    if len(y_train) == 0 or y_train.min() == y_train.max():
+        kind = "none" if len(y_train) == 0 else "only successes" if y_train[0] else "only failures"
+        print(f"no models: the {len(train)} files to fit them on hold {len(y_train)} grasps, {kind} by the reference")
+        return {}
     f_train, f_judged = _stack(results, train, "features"), _stack(results, judged, "features")
     s_train, s_judged = _sim_columns(results, train), _sim_columns(results, judged)
     out = {}
@@ -203,22 +208,19 @@ def held_out_categories(results: dict, cat_of: dict) -> dict:
     and pooled (every category's labels together)."""
     cats = sorted(set(cat_of[f] for f in results))
     print(f"== each of {len(cats)} categories judged by models fitted on the others")
-    pooled: dict[str, list] = {}
-    ref_all = []
+    pooled: dict[str, list] = {}  # labeller -> [(its labels, the reference), ...] over the categories it labelled
     out = {}
     for c in cats:
         mine = [f for f in results if cat_of[f] == c]
         other = [f for f in results if cat_of[f] != c]
         ref = _stack(results, mine, "flex")
         labellers = {"sim": _stack(results, mine, "ours")}
-        labellers.update({k: v["labels"] for k, v in model_figures(results, other, mine, {}).items()})
+        labellers.update({k: v["labels"] for k, v in model_figures(results, other, mine).items()})
         out[c] = {name: figures(lab, ref) for name, lab in labellers.items()}
         for name, fig in out[c].items():
             print(line(f"held-out {c} ({len(mine)}) {name}", fig))
-            pooled.setdefault(name, []).append(labellers[name])
-        ref_all.append(ref)
-    ref = np.concatenate(ref_all)
-    out["pooled"] = {name: figures(np.concatenate(labs), ref) for name, labs in pooled.items()}
+            pooled.setdefault(name, []).append((labellers[name], ref))
+    out["pooled"] = {name: figures(np.concatenate([a for a, _ in p]), np.concatenate([r for _, r in p])) for name, p in pooled.items()}
     for name, fig in out["pooled"].items():
         print(line(f"held-out pooled ({len(results)}) {name}", fig))
     return out
@@ -270,7 +272,8 @@ def main() -> None:
     except GraspFileError as e:
         sys.exit(f"bench_calibrate: {e}")
     if args.half == "categories":
-        args.sim_only = False
+        if args.sim_only:
+            p.error("--half categories judges the models; --sim-only has none (use --half all for the simulator alone)")
         files = [(f, c, "categories") for f, c, _ in files]
         args.fit_num = args.num
     judged_halves = ("fit", "check") if args.half == "all" else (args.half,)
@@ -311,7 +314,7 @@ def main() -> None:
         ref = _stack(results, mine, "flex")
         cats = np.concatenate([[cat_of[f]] * len(results[f]["flex"]) for f in mine])
         labellers = {"sim": _stack(results, mine, "ours"), "FleX's neighbours (oracle)": _stack(results, mine, "neighbours")}
-        fitted = model_figures(results, other, mine, cats) if models and other else {}
+        fitted = model_figures(results, other, mine) if models and other else {}
         labellers.update({k: v["labels"] for k, v in fitted.items()})
         rep: dict = {}
         for c in sorted(set(cats)) + ["pooled"]:

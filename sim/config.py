@@ -260,9 +260,7 @@ class ShakeConfig:
                 raise ValueError(f"ShakeConfig.{k} must be > 0, got {v}")
         if not (np.isfinite(self.gravity) and self.gravity >= 0):
             raise ValueError(f"ShakeConfig.gravity must be >= 0 (m/s^2), got {self.gravity}")
-        if self.torsion_length is not None and not (np.isfinite(self.torsion_length) and self.torsion_length >= 0):
-            raise ValueError(f"ShakeConfig.torsion_length must be None or >= 0 (m), got {self.torsion_length}")
-        for k in ("rolling_friction", "torsional_friction"):
+        for k in ("torsion_length", "rolling_friction", "torsional_friction"):  # lengths that may be off
             v = getattr(self, k)
             if v is not None and not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"ShakeConfig.{k} must be None or >= 0 (m), got {v}")
