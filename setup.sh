@@ -16,5 +16,8 @@ PY=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -e '.[test]'
+# byte-compiled once here: where PYTHONDONTWRITEBYTECODE is set (CI images, sandboxes) every command would
+# otherwise compile the packages' sources again (make-scene's imports: about 0.08 s of its 1 s)
+.venv/bin/python -m compileall -q scenegen labels sim render viewer
 mkdir -p out
 .venv/bin/scenegen make-scene --out out/scene.h5 --export out/scene.glb

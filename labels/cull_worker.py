@@ -149,16 +149,22 @@ class CullWorker:
         self.answered += 1
         return value
 
-    def close(self) -> None:
-        """Stop the worker (idempotent)."""
-        conn, proc = self._conn, self._proc
-        self._conn = self._proc = None
+    def release(self) -> None:
+        """Tell the worker to end, without waiting for it to exit (idempotent): the caller goes on (writes its
+        files) while the worker's interpreter shuts down, and :meth:`close` then finds it gone. Later tests run
+        in the calling process."""
+        conn, self._conn = self._conn, None
         if conn is not None:
             try:
                 conn.send(("quit",))
             except (OSError, ValueError):
                 pass
             conn.close()
+
+    def close(self) -> None:
+        """Stop the worker and wait for it to exit (idempotent)."""
+        self.release()
+        proc, self._proc = self._proc, None
         if proc is not None:
             # an idle worker ends at once; one still starting (the caller failed early) is stopped, not waited for
             proc.join(timeout=0.05)

@@ -128,6 +128,29 @@ def test_a_worker_closed_while_it_starts_ends_at_once():
     assert time.perf_counter() - t0 < 3.0  # 0.05 s for it to end, then stopped: not its whole start-up
 
 
+def test_a_released_worker_exits_by_itself_and_later_tests_run_here(scene_and_grasps):
+    """make-scene releases its worker before writing: the worker ends without being waited for, a later request
+    runs in the calling process with the same answers, and close() afterwards finds the worker gone."""
+    _, meshes, poses, grasps, owners = scene_and_grasps
+    here = collision_free_grasps(panda(), MeshCollider(meshes, poses), grasps, owners)
+    worker = CullWorker()
+    proc = worker._proc
+    first = collision_free_grasps(panda(), worker.collider(meshes, poses), grasps, owners)
+    assert worker.answered == 1
+    t0 = time.perf_counter()
+    worker.release()
+    assert time.perf_counter() - t0 < 0.01  # it does not wait for the exit
+    proc.join(timeout=10.0)
+    assert not proc.is_alive() and proc.exitcode == 0  # it ended by itself, not stopped
+    after = collision_free_grasps(panda(), worker.collider(meshes, poses), grasps, owners)
+    assert worker.answered == 1  # the second request ran here
+    worker.close()
+    worker.release()  # both idempotent
+    for a, b, c in zip(first, after, here):
+        np.testing.assert_array_equal(a, c)
+        np.testing.assert_array_equal(b, c)
+
+
 NO_TRIMESH_IN_THE_WORKER = """
 import sys
 

@@ -317,7 +317,7 @@ def _make_scene_with(args, worker) -> int:
     )
     scene = build_scene(request, progress=lambda msg: log.info("%s", msg), cull_worker=worker)
     if worker is not None:
-        worker.close()  # before writing: its core is free again
+        worker.release()  # it exits while this process writes (its core is free again); closed on leaving
     save_scene(args.out, scene)
     if args.export:
         export_scene_mesh(args.export, scene)
