@@ -137,14 +137,14 @@ def test_a_released_worker_exits_by_itself_and_later_tests_run_here(scene_and_gr
     proc = worker._proc
     first = collision_free_grasps(panda(), worker.collider(meshes, poses), grasps, owners)
     assert worker.answered == 1
-    t0 = time.perf_counter()
     worker.release()
-    assert time.perf_counter() - t0 < 0.01  # it does not wait for the exit
+    assert worker._proc is proc  # not waited for: close() joins it later
     proc.join(timeout=10.0)
     assert not proc.is_alive() and proc.exitcode == 0  # it ended by itself, not stopped
     after = collision_free_grasps(panda(), worker.collider(meshes, poses), grasps, owners)
     assert worker.answered == 1  # the second request ran here
     worker.close()
+    assert worker._proc is None
     worker.release()  # both idempotent
     for a, b, c in zip(first, after, here):
         np.testing.assert_array_equal(a, c)
