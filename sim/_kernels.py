@@ -168,7 +168,8 @@ class Contact:
 class Schedule:
     """Closing and shaking: the grip force threshold (N) and closing speed (m/s), the step (s), the step
     index until which the finger drives push (the end of closing, or of the run for motors that keep
-    squeezing), the step indices where closing, settling, the linear shake and the rotation end, and the shake's amplitude (m),
+    squeezing), the step indices where closing, settling, the linear shake, the rotation and the run (after
+    the hold, ``ShakeConfig.hold_time``) end, and the shake's amplitude (m),
     frequency (Hz) and rotation amplitude (rad); per environment (E,), the translation's direction (a unit vector,
     gripper frame), and the acceleration of gravity from the end of closing (m/s^2, gripper frame)."""
 
@@ -179,6 +180,7 @@ class Schedule:
     n_close: int
     n_shake: int
     n_rot: int
+    n_shake_end: int
     n_end: int
     amp: float
     freq: float
@@ -536,7 +538,7 @@ def step(hand: Hand, body: Body, contact: Contact, schedule: Schedule, cloud: Cl
     dt = schedule.dt
     t = float(k) * dt
     tq, tx, tv, tw = hand_pose(
-        t, float(schedule.n_shake) * dt, float(schedule.n_rot) * dt, float(schedule.n_end) * dt,
+        t, float(schedule.n_shake) * dt, float(schedule.n_rot) * dt, float(schedule.n_shake_end) * dt,
         schedule.amp, schedule.freq, schedule.rot_amp, hand.pivot, schedule.shake_axis[e],
     )
     hq = tq

@@ -13,7 +13,7 @@ __all__ = ["ADDED_FIELDS", "ShakeConfig"]
 #: the benchmarks' caches), each with the value that a record made before the field existed stands for
 ADDED_FIELDS = {"rotation_pivot": None, "shake_axis": "approach", "gravity": 0.0, "torsion_length": None, "contact_normal": "hand",
                 "hand_mass": None, "friction_creep_time": None, "friction_creep_power": 0.0,
-                "friction_scale": 1.0, "rolling_friction": None, "torsional_friction": None}
+                "friction_scale": 1.0, "rolling_friction": None, "torsional_friction": None, "hold_time": 0.0}
 
 
 @dataclass(frozen=True)
@@ -23,8 +23,8 @@ class ShakeConfig:
     The schedule: closing for ``close_margin * (max_aperture / 2) / close_speed`` (time for a finger to
     close fully, with a margin), ``settle_time`` holding still, ``shake_time`` of oscillation along the
     approach axis (gripper z), then ``shake_time`` of rotation about an axis parallel to the finger joints
-    (gripper x) through the hand's origin (``rotation_pivot``). The finger drive stays on throughout
-    (``squeeze``).
+    (gripper x) through the hand's origin (``rotation_pivot``), then ``hold_time`` holding still. The finger
+    drive stays on throughout (``squeeze``).
 
     Attributes:
         dt: the longest time step (s); stiff contacts on light objects take shorter ones
@@ -34,6 +34,11 @@ class ShakeConfig:
             thin object goes on closing).
         settle_time: hold after closing, before the shake (s).
         shake_time: duration of each of the two shake phases (s).
+        hold_time: hold after the shake, the hand still and the fingers driven as in the shake (``squeeze``),
+            before the success test (s; default 0: the test follows the shake). FleX's Grasping scene waits 150
+            frames after its shake (``waitNumFrames``, 2.5 s at its 1/60 s frame), so an object left moving or
+            creeping by the shake has time to leave. Fit half, 100 grasps per file, one run: 0.5 / 1 / 2.5 s give
+            0.881 / 0.874 / 0.855 against 0.887 without, at 35 / 29 / 18 against 56 grasps/s (``docs/sim.md``).
         close_speed: finger speed of the velocity controller while closing (m/s, per finger). Default 0.03 since
             the twelfth session, with the other constants searched together; 0.05 from the ninth (0.2 before; FleX's
             Grasping scene: 0.02): closing slowly, the first finger pushes the
@@ -195,6 +200,7 @@ class ShakeConfig:
     close_margin: float = 1.0
     settle_time: float = 0.05
     shake_time: float = 0.5
+    hold_time: float = 0.0
     close_speed: float = 0.03
     grip_acceleration: float = 30.0
     grip_force: float | None = 1.0
@@ -252,12 +258,14 @@ class ShakeConfig:
         if self.success_test not in ("touch", "opening"):
             raise ValueError(f"ShakeConfig.success_test must be 'touch' or 'opening', got {self.success_test!r}")
         for k, v in asdict(self).items():
-            if k in ("seed", "finger_tip_inset", "finger_margin", "finger_edge_radius", "squeeze", "success_test", "rotation_pivot", "shake_axis", "gravity", "torsion_length", "contact_normal", "hand_drive_damping", "friction_creep_power", "rolling_friction", "torsional_friction") or (
+            if k in ("seed", "finger_tip_inset", "finger_margin", "finger_edge_radius", "squeeze", "success_test", "rotation_pivot", "shake_axis", "gravity", "torsion_length", "contact_normal", "hand_drive_damping", "friction_creep_power", "rolling_friction", "torsional_friction", "hold_time") or (
                 k in ("grip_force", "contact_friction", "torsion_length", "hand_mass", "friction_creep_time") and v is None
             ):
                 continue
             if not (v > 0):
                 raise ValueError(f"ShakeConfig.{k} must be > 0, got {v}")
+        if not (np.isfinite(self.hold_time) and self.hold_time >= 0):
+            raise ValueError(f"ShakeConfig.hold_time must be >= 0 (s), got {self.hold_time}")
         if not (np.isfinite(self.gravity) and self.gravity >= 0):
             raise ValueError(f"ShakeConfig.gravity must be >= 0 (m/s^2), got {self.gravity}")
         for k in ("torsion_length", "rolling_friction", "torsional_friction"):  # lengths that may be off
@@ -292,8 +300,8 @@ class ShakeConfig:
         (the object touches both fingers) stays. Against FleX's labels (one run, 50 grasps per file, one session's
         run; measured before the contact normals and the friction creep, which it takes from the defaults): fit half
         0.822 against the defaults' 0.787, check half 0.734 against 0.721, at about a thirteenth of the defaults'
-        speed (5.9 against 79 grasps/s there): a preset, not the default. ``overrides`` replace
-        fields (e.g. ``trials=1``)."""
+        speed (5.9 against 79 grasps/s there): a preset, not the default. FleX's 2.5 s wait after the shake is
+        ``hold_time=2.5``, left out here as in those figures. ``overrides`` replace fields (e.g. ``trials=1``)."""
         fields = dict(close_speed=0.02, squeeze="motor", grip_force=10.0, shake_amplitude=0.02, shake_frequency=1.0,
                       shake_time=3.0, rotation_amplitude=float(np.pi / 16), rotation_pivot=0.0)
         return cls(**{**fields, **overrides})

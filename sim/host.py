@@ -162,10 +162,12 @@ def _schedule(config: ShakeConfig, gripper: Gripper, grip: float, dt: float):
     n_close = int(round(config.close_time(gripper.max_aperture) / dt))
     n_shake = n_close + int(round(config.settle_time / dt))
     n_rot = n_shake + int(round(config.shake_time / dt))
-    n_end = n_rot + int(round(config.shake_time / dt))
+    n_shake_end = n_rot + int(round(config.shake_time / dt))
+    n_end = n_shake_end + int(round(config.hold_time / dt))  # the hand holds still from the shake's end on
     schedule = _kernels.Schedule()
     schedule.force_threshold, schedule.close_speed, schedule.dt = float(grip), float(config.close_speed), float(dt)
     schedule.n_close, schedule.n_shake, schedule.n_rot, schedule.n_end = n_close, n_shake, n_rot, n_end
+    schedule.n_shake_end = n_shake_end
     schedule.n_squeeze = n_end if config.squeeze == "motor" else n_close
     schedule.amp, schedule.freq = float(config.shake_amplitude), float(config.shake_frequency)
     schedule.rot_amp = float(config.rotation_amplitude)

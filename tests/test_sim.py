@@ -231,6 +231,23 @@ def test_static_friction_creeps_under_a_sustained_load():
     assert out["object_in_gripper"][0] == 1 and moved[None][1] < out["object_motion_during_shaking_linear"][0] < 2e-3
 
 
+def test_a_hold_after_the_shake_gives_a_creeping_object_time_to_leave():
+    """``hold_time`` (FleX's wait after its shake): the hand holds still before the test. The cube held across its
+    faces under gravity along the pads creeps at a steady rate, so a hold lengthens its slide in proportion, and a
+    long enough one lets it slide out; without creep the hold moves nothing."""
+    T = _grasp(0.01)[None]
+    still = dataclasses.replace(CFG, shake_amplitude=1e-9, rotation_amplitude=1e-9, shake_time=0.5, gravity=9.81)
+    got = {}
+    for creep, hold in ((0.05, 0.0), (0.05, 1.0), (0.05, 3.0), (None, 3.0)):
+        out = shake(Body(CUBE), T, config=dataclasses.replace(still, friction_creep_time=creep, hold_time=hold))
+        assert out["non_finite"].sum() == 0
+        got[creep, hold] = (out["object_in_gripper"][0], out["object_motion_during_shaking_linear"][0])
+    (held0, slid0), (held1, slid1), (held3, slid3) = got[0.05, 0.0], got[0.05, 1.0], got[0.05, 3.0]
+    assert held0 == 1 and held1 == 1 and held3 == 0
+    assert 1.5 * slid0 < slid1 < 3.0 * slid0 and slid3 > 0.02  # the shake's 1 s, then 1 s more: about twice as far
+    assert got[None, 3.0][0] == 1 and got[None, 3.0][1] < 3e-4
+
+
 def test_contact_constants_follow_the_grip():
     """Stiffness sinks a patch of contact_area by contact_depth under the grip; with a grip in newtons, light
     objects are squeezed at most mass * max_grip_acceleration and integrated with shorter steps, never
@@ -399,6 +416,8 @@ def test_bad_device_is_a_clear_error():
     ({"hand_drive_frequency": -1.0}, "hand_drive_frequency must be > 0"),
     ({"hand_drive_damping": -0.5}, "hand_drive_damping must be >= 0"),
     ({"friction_creep_time": 0.0}, "friction_creep_time must be > 0"),
+    ({"hold_time": -0.5}, r"hold_time must be >= 0 \(s\)"),
+    ({"hold_time": float("nan")}, r"hold_time must be >= 0 \(s\)"),
 ])
 def test_config_rejects_bad_trial_settings(bad, message):
     with pytest.raises(ValueError, match=message):
