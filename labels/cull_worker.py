@@ -89,8 +89,9 @@ class CullWorker:
     Args:
         device: the Warp device the worker culls on.
 
-    Use as a context manager or call :meth:`close`; :meth:`release` lets it go early without waiting for it. Set the environment variable ``SCENEGEN_CULL_WORKER=0``
-    to start no worker (then every test runs in the calling process).
+    Use as a context manager or call :meth:`close`; :meth:`release` lets it go early without waiting for it.
+    Set the environment variable ``SCENEGEN_CULL_WORKER=0`` to start no worker (then every test runs in the
+    calling process).
     """
 
     def __init__(self, *, device: str = "cpu") -> None:

@@ -16,6 +16,17 @@ ADDED_FIELDS = {"rotation_pivot": None, "shake_axis": "approach", "gravity": 0.0
                 "friction_scale": 1.0, "rolling_friction": None, "torsional_friction": None, "hold_time": 0.0}
 
 
+#: fields checked otherwise than "> 0" in ``ShakeConfig.__post_init__``: not numbers, or any sign
+_NOT_POSITIVE = ("seed", "finger_tip_inset", "finger_margin", "finger_edge_radius", "squeeze", "success_test", "rotation_pivot",
+                 "shake_axis", "contact_normal")
+#: fields that must be finite and >= 0, with the unit their error names
+_NON_NEGATIVE = {"gravity": " (m/s^2)", "hold_time": " (s)", "friction_creep_power": "", "hand_drive_damping": ""}
+#: lengths that may be off (None), else finite and >= 0 (m)
+_OPTIONAL_LENGTHS = ("torsion_length", "rolling_friction", "torsional_friction")
+#: fields that may be off (None), else > 0
+_OPTIONAL = ("grip_force", "contact_friction", "hand_mass", "friction_creep_time")
+
+
 @dataclass(frozen=True)
 class ShakeConfig:
     """Parameters of the shake simulation (SI units).
@@ -258,28 +269,22 @@ class ShakeConfig:
         if self.success_test not in ("touch", "opening"):
             raise ValueError(f"ShakeConfig.success_test must be 'touch' or 'opening', got {self.success_test!r}")
         for k, v in asdict(self).items():
-            if k in ("seed", "finger_tip_inset", "finger_margin", "finger_edge_radius", "squeeze", "success_test", "rotation_pivot", "shake_axis", "gravity", "torsion_length", "contact_normal", "hand_drive_damping", "friction_creep_power", "rolling_friction", "torsional_friction", "hold_time") or (
-                k in ("grip_force", "contact_friction", "torsion_length", "hand_mass", "friction_creep_time") and v is None
-            ):
+            if k in _NOT_POSITIVE or k in _NON_NEGATIVE or k in _OPTIONAL_LENGTHS or (k in _OPTIONAL and v is None):
                 continue
             if not (v > 0):
                 raise ValueError(f"ShakeConfig.{k} must be > 0, got {v}")
-        if not (np.isfinite(self.hold_time) and self.hold_time >= 0):
-            raise ValueError(f"ShakeConfig.hold_time must be >= 0 (s), got {self.hold_time}")
-        if not (np.isfinite(self.gravity) and self.gravity >= 0):
-            raise ValueError(f"ShakeConfig.gravity must be >= 0 (m/s^2), got {self.gravity}")
-        for k in ("torsion_length", "rolling_friction", "torsional_friction"):  # lengths that may be off
+        for k, unit in _NON_NEGATIVE.items():
+            v = getattr(self, k)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"ShakeConfig.{k} must be >= 0{unit}, got {v}")
+        for k in _OPTIONAL_LENGTHS:  # lengths that may be off
             v = getattr(self, k)
             if v is not None and not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"ShakeConfig.{k} must be None or >= 0 (m), got {v}")
-        if not (np.isfinite(self.friction_creep_power) and self.friction_creep_power >= 0):
-            raise ValueError(f"ShakeConfig.friction_creep_power must be >= 0, got {self.friction_creep_power}")
         for k in ("hand_mass", "hand_inertia", "hand_drive_frequency"):
             v = getattr(self, k)
             if v is not None and not np.isfinite(v):
                 raise ValueError(f"ShakeConfig.{k} must be finite, got {v}")
-        if not (np.isfinite(self.hand_drive_damping) and self.hand_drive_damping >= 0):
-            raise ValueError(f"ShakeConfig.hand_drive_damping must be >= 0, got {self.hand_drive_damping}")
         if not self.success_threshold <= 1:
             raise ValueError(f"ShakeConfig.success_threshold must be in (0, 1], got {self.success_threshold}")
         if int(self.trials) != self.trials:
