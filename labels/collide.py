@@ -27,6 +27,8 @@ __all__ = ["MeshCollider", "bvh_model", "shared_bvh", "triangle_tree"]
 
 #: Below this distance (m) from touching, FCL decides.
 EPS = 1e-6
+#: version of the hand arrays' disk cache entries (:func:`_hand_arrays`)
+HAND_ARRAYS_VERSION = 1
 
 
 def bvh_model(mesh: trimesh.Trimesh) -> fcl.BVHModel:
@@ -302,11 +304,26 @@ def _piece_tables(piece: trimesh.Trimesh, planes: np.ndarray, lo: np.ndarray, hi
     return cached_arrays("hand_pieces", 1, inputs, build)
 
 
-def _hand_arrays(pieces: Sequence[trimesh.Trimesh], solid: bool) -> dict[str, np.ndarray]:
+def _pieces_key(pieces: Sequence[trimesh.Trimesh], solid: bool) -> list:
+    """The inputs a hand's arrays are keyed by on disk when it is given by its pieces: every piece's vertices
+    and faces."""
+    inputs: list = [float(solid), len(pieces), GRID_CELL, EPS]
+    for p in pieces:
+        inputs += [p.vertices, p.faces]
+    return inputs
+
+
+def _gripper_key(gripper: Gripper, opening: float) -> list:
+    """The inputs a gripper's hand arrays are keyed by on disk: the gripper's fields and the opening, from
+    which its pieces follow (:meth:`Gripper.collision_pieces`), so that the key needs no pieces built."""
+    return [np.frombuffer(b"gripper", dtype=np.uint8), *gripper.content(), opening, GRID_CELL, EPS]
+
+
+def _hand_arrays(pieces: Sequence[trimesh.Trimesh], solid: bool, inputs: list) -> dict[str, np.ndarray]:
     """A hand's kernel input (:mod:`labels.hand_status`'s names): its pieces' boxes, a ball around them, their
     triangle trees, face planes and per-piece tables (:func:`_piece_tables`); built once per machine and hand
-    geometry (:func:`labels.diskcache.cached_arrays`, one entry keyed by every piece's vertices and faces), so a
-    command reads one file for it instead of one per piece and table."""
+    geometry (:func:`labels.diskcache.cached_arrays`, one entry keyed by ``inputs``: :func:`_pieces_key` or
+    :func:`_gripper_key`), so a command reads one file for it instead of one per piece and table."""
     from labels.diskcache import cached_arrays
 
     def build() -> dict[str, np.ndarray]:
@@ -337,27 +354,57 @@ def _hand_arrays(pieces: Sequence[trimesh.Trimesh], solid: bool) -> dict[str, np
         a["sdf"] = np.concatenate([t["sdf"].reshape(-1) for t in tables]).astype(np.float32)
         return a
 
-    inputs: list = [float(solid), len(pieces), GRID_CELL, EPS]
-    for p in pieces:
-        inputs += [p.vertices, p.faces]
-    return cached_arrays("hand_arrays", 1, inputs, build)
+    return cached_arrays("hand_arrays", HAND_ARRAYS_VERSION, inputs, build)
 
 
 class _Hand:
     """A hand as kernel input: P pieces (solid boxes or closed surfaces), gripper frame, and their FCL shapes.
 
     ``arrays`` holds the kernel's input as NumPy arrays (:mod:`labels.hand_status`), so that building it needs
-    no Warp; the Warp struct is made from them on first use per device (:meth:`struct`)."""
+    no Warp; the Warp struct is made from them on first use per device (:meth:`struct`). The pieces and the
+    arrays are made on first use: a culling worker that read the arrays from the disk cache itself
+    (:attr:`cache_file`) needs neither here, unless FCL has tests to decide.
 
-    def __init__(self, pieces: Sequence[trimesh.Trimesh], solid: bool, key) -> None:
-        self.pieces = list(pieces)
+    Args:
+        pieces: the pieces, or a function that makes them.
+        solid: the pieces are solid boxes (else closed surfaces).
+        key: identifies the hand's geometry (a culling worker keeps its struct under it).
+        inputs: what the arrays are keyed by on disk (:func:`_pieces_key`, :func:`_gripper_key`).
+    """
+
+    def __init__(self, pieces, solid: bool, key, inputs: list | None = None) -> None:
+        self._pieces = pieces
         self.solid = solid
-        #: identifies the hand's geometry (a culling worker keeps its struct under it)
         self.key = key
-        self.arrays = _hand_arrays(self.pieces, solid)
-        self.centres, self.halves = self.arrays["centre"], self.arrays["half"]  # (P, 3) each, gripper frame
+        self._inputs = inputs
+        self._arrays: dict | None = None
         self._structs: dict = {}
         self._fcl: list | None = None
+
+    @property
+    def pieces(self) -> list[trimesh.Trimesh]:
+        if callable(self._pieces):
+            self._pieces = list(self._pieces())
+        return self._pieces
+
+    @property
+    def arrays(self) -> dict[str, np.ndarray]:
+        if self._arrays is None:
+            if self._inputs is None:
+                self._inputs = _pieces_key(self.pieces, self.solid)
+            self._arrays = _hand_arrays(self.pieces, self.solid, self._inputs)
+        return self._arrays
+
+    @property
+    def cache_file(self) -> str | None:
+        """The disk cache's file of :attr:`arrays` where it exists (a worker may read it instead of being sent
+        them), else None."""
+        from labels.diskcache import cache_path
+
+        if self._inputs is None:
+            return None
+        path = cache_path("hand_arrays", HAND_ARRAYS_VERSION, self._inputs)
+        return str(path) if path is not None and path.is_file() else None
 
     def struct(self, device: str):
         """The kernel's :class:`labels._hand_kernels.HandPieces` on ``device`` (built once)."""
@@ -370,11 +417,22 @@ class _Hand:
     def fcl_object(self, k: int, T_world_gripper: np.ndarray) -> fcl.CollisionObject:
         """Piece ``k`` at ``T_world_gripper`` as an FCL object (a box, or a BVH of its surface)."""
         if self._fcl is None:
-            self._fcl = [fcl.Box(*(2 * h)) for h in self.halves] if self.solid else [bvh_model(p) for p in self.pieces]
+            self._fcl = [fcl.Box(*(2 * h)) for h in self.arrays["half"]] if self.solid else [bvh_model(p) for p in self.pieces]
         R, t = T_world_gripper[:3, :3], T_world_gripper[:3, 3]
         if self.solid:
-            return fcl.CollisionObject(self._fcl[k], fcl.Transform(R, R @ self.centres[k] + t))
+            return fcl.CollisionObject(self._fcl[k], fcl.Transform(R, R @ self.arrays["centre"][k] + t))
         return fcl.CollisionObject(self._fcl[k], fcl.Transform(R, t))
+
+
+def gripper_hand(gripper: Gripper, opening: float | None = None) -> _Hand:
+    """The hand of ``gripper`` at ``opening`` (default fully open) with its collision model, made once per
+    gripper content and opening in this process; its pieces and arrays are made when first needed."""
+    w = gripper.max_aperture if opening is None else float(opening)
+    inputs = _gripper_key(gripper, w)
+    from labels.diskcache import content_digest
+
+    key = ("gripper", content_digest("hand_arrays", HAND_ARRAYS_VERSION, inputs))
+    return _remember(_HANDS, key, lambda: _Hand(lambda: gripper.collision_pieces(w), gripper.collision == "boxes", key, inputs))
 
 
 def distinct_meshes(meshes: Sequence[trimesh.Trimesh]) -> tuple[list[trimesh.Trimesh], list[int]]:
@@ -502,10 +560,7 @@ class MeshCollider:
         return self._hands[key]
 
     def _hand_of(self, gripper: Gripper, opening: float | None) -> _Hand:
-        # built once per hand geometry (its collision pieces' content) and opening, in this stage's cache
-        pieces = gripper.collision_pieces(opening)
-        key = (gripper.collision, tuple((hash(p), len(p.faces)) for p in pieces))
-        return _remember(_HANDS, key, lambda: _Hand(pieces, gripper.collision == "boxes", key))
+        return gripper_hand(gripper, opening)
 
     def _scene_arrays(self) -> dict[str, np.ndarray]:
         """The kernel's scene input as NumPy arrays (:mod:`labels.hand_status`): the meshes' trees (one per
@@ -558,7 +613,7 @@ class MeshCollider:
         """``(N, P, M)`` int8 from the kernel: SEPARATED / OVERLAP / UNDECIDED per (grasp, piece, mesh), from
         ``status_by`` where it answers, else from a launch here."""
         if self.status_by is not None:
-            got = self.status_by.status(hand.key, hand.arrays, self._token, self._scene_arrays(), T_world_gripper,
+            got = self.status_by.status(hand, self._token, self._scene_arrays(), T_world_gripper,
                                         exclude, eps=EPS, stop_at_first=stop_at_first)
             if got is not None:
                 return got

@@ -47,6 +47,8 @@ def _serve(conn, parent: int, device: str) -> None:
     # stopped while it writes a cache entry, it removes the temporary file (labels.atomic) before it ends
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     watch_parent(parent)
+    from labels.diskcache import read_arrays
+
     try:
         from labels import _hand_kernels
         from labels.hand_status import default_threads, hand_struct, launch_status, scene_struct
@@ -64,12 +66,24 @@ def _serve(conn, parent: int, device: str) -> None:
             msg = conn.recv()
         except (EOFError, OSError):
             return
+        if msg[0] == "hand":  # offered ahead of the request, as a disk cache file (no answer)
+            _, hand_key, path = msg
+            arrays = read_arrays(path) if failure is None and hand_key not in hands else None
+            if arrays is not None:
+                try:
+                    hands[hand_key] = (hand_struct(arrays, device), arrays["sphere"])
+                except Exception as e:  # the request then asks for the arrays
+                    log.debug("offered hand %s unusable: %s", path, e)
+            continue
         if msg[0] != "status":
             return
         if failure is not None:
             conn.send(("error", failure))
             continue
         _, hand_key, hand_arrays, scene_key, scene_arrays, T, exclude, eps, stop_at_first = msg
+        if hand_arrays is None and hand_key not in hands:
+            conn.send(("need_hand", None))  # an offered file it could not read: sent again with the arrays
+            continue
         try:
             if hand_arrays is not None:
                 hands[hand_key] = (hand_struct(hand_arrays, device), hand_arrays["sphere"])
@@ -126,26 +140,52 @@ class CullWorker:
 
         return MeshCollider(meshes, poses, device=self.device, status_by=self, **kwargs)
 
-    def status(self, hand_key, hand_arrays: dict, scene_key, scene_arrays: dict, T: np.ndarray, exclude: np.ndarray,
+    def offer_hand(self, gripper, opening: float | None = None) -> None:
+        """Let the worker read the hand of ``gripper`` (:func:`labels.collide.gripper_hand`) from the disk cache
+        while it waits, where the cache holds it, so that the request that culls with it sends neither the hand's
+        arrays nor waits for them to be read here. Nothing happens where the cache does not hold it (the
+        request sends the arrays then), nor without a worker."""
+        if self._conn is None:
+            return
+        from labels.collide import gripper_hand
+
+        hand = gripper_hand(gripper, opening)
+        path = hand.cache_file
+        if path is None or hand.key in self._hands_sent:
+            return
+        try:
+            self._conn.send(("hand", hand.key, path))
+        except (OSError, ValueError) as e:
+            log.debug("culling worker lost (%s)", e)
+            self.close()
+            return
+        self._hands_sent.add(hand.key)  # the request asks for the arrays if the worker could not read them
+
+    def status(self, hand, scene_key, scene_arrays: dict, T: np.ndarray, exclude: np.ndarray,
                *, eps: float, stop_at_first: bool) -> np.ndarray | None:
         """The kernel's ``(N, P, M)`` answer (:func:`labels.hand_status.launch_status`) computed in the worker,
-        or None where it cannot give one. A hand's and a scene's arrays go with their first request only."""
+        or None where it cannot give one. ``hand`` is a :class:`labels.collide.MeshCollider` hand (its ``key``
+        and ``arrays``). A hand's and a scene's arrays go with their first request only."""
         if self._conn is None:
             return None
+        scene = None if scene_key == self._scene_sent else scene_arrays
+        arrays = None if hand.key in self._hands_sent else hand.arrays
         try:
-            self._conn.send(("status", hand_key, None if hand_key in self._hands_sent else hand_arrays, scene_key,
-                             None if scene_key == self._scene_sent else scene_arrays, T, exclude, eps, stop_at_first))
+            self._conn.send(("status", hand.key, arrays, scene_key, scene, T, exclude, eps, stop_at_first))
             kind, value = self._conn.recv()
+            if kind == "need_hand":  # an offered hand it could not read
+                self._conn.send(("status", hand.key, hand.arrays, scene_key, scene, T, exclude, eps, stop_at_first))
+                kind, value = self._conn.recv()
         except (EOFError, OSError) as e:
             log.debug("culling worker lost (%s): testing here", e)
             self.close()
             return None
         if kind != "ok":
             log.debug("culling worker failed (%s): testing here", value)
-            self._hands_sent.discard(hand_key)  # what it may have lost goes again with the next request
+            self._hands_sent.discard(hand.key)  # what it may have lost goes again with the next request
             self._scene_sent = None
             return None
-        self._hands_sent.add(hand_key)
+        self._hands_sent.add(hand.key)
         self._scene_sent = scene_key
         self.answered += 1
         return value

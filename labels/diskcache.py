@@ -20,7 +20,7 @@ import numpy as np
 
 from labels.atomic import atomic_output
 
-__all__ = ["cache_dir", "cached_arrays"]
+__all__ = ["cache_dir", "cache_path", "cached_arrays", "content_digest", "read_arrays"]
 
 log = logging.getLogger(__name__)
 
@@ -35,6 +35,35 @@ def cache_dir() -> Path | None:
     return Path(platformdirs.user_cache_dir("scenegen", appauthor=False))
 
 
+def content_digest(kind: str, version: int, inputs: list) -> str:
+    """The SHA-256 (hex) of a kind, a version and the inputs' shapes and bytes (as float64): an entry's name."""
+    h = hashlib.sha256(f"{kind}/{version}".encode())
+    for x in inputs:
+        a = np.ascontiguousarray(np.asarray(x, dtype=np.float64))
+        h.update(str(a.shape).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def cache_path(kind: str, version: int, inputs: list) -> Path | None:
+    """Where :func:`cached_arrays` keeps the entry for these arguments (it may not exist yet), or None when
+    the cache is off."""
+    root = cache_dir()
+    return root / kind / f"{content_digest(kind, version, inputs)}.npz" if root is not None else None
+
+
+def read_arrays(path: Path) -> dict[str, np.ndarray] | None:
+    """A cache entry's arrays, or None where the file is missing, damaged or unreadable."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
+        log.debug("cache file %s unreadable (%s): rebuilding it", path, e)
+        return None
+
+
 def cached_arrays(kind: str, version: int, inputs: list, build: Callable[[], dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
     """The arrays ``build()`` returns for ``inputs``, from the cache when it holds them.
 
@@ -44,19 +73,10 @@ def cached_arrays(kind: str, version: int, inputs: list, build: Callable[[], dic
         inputs: the arrays and numbers the result depends on (all of them).
         build: computes ``{name: array}``.
     """
-    h = hashlib.sha256(f"{kind}/{version}".encode())
-    for x in inputs:
-        a = np.ascontiguousarray(np.asarray(x, dtype=np.float64))
-        h.update(str(a.shape).encode())
-        h.update(a.tobytes())
-    root = cache_dir()
-    path = root / kind / f"{h.hexdigest()}.npz" if root is not None else None
-    if path is not None and path.exists():
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                return {k: z[k] for k in z.files}
-        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
-            log.debug("cache file %s unreadable (%s): rebuilding it", path, e)
+    path = cache_path(kind, version, inputs)
+    found = read_arrays(path) if path is not None else None
+    if found is not None:
+        return found
     out = build()
     if path is not None:
         try:

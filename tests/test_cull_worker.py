@@ -101,10 +101,13 @@ def test_bad_input_and_an_error_in_the_worker(scene_and_grasps):
             collision_free_grasps(panda(), worker.collider(meshes, poses), bad, owners)
         status = worker.status
 
-        def broken(hand_key, hand_arrays, *args, **kwargs):  # the worker gets a hand without its grid
-            if hand_arrays is not None:
-                hand_arrays = {k: v for k, v in hand_arrays.items() if k != "grid"}
-            return status(hand_key, hand_arrays, *args, **kwargs)
+        class Gridless:  # the worker gets a hand without its grid
+            def __init__(self, hand):
+                self.key = hand.key
+                self.arrays = {k: v for k, v in hand.arrays.items() if k != "grid"}
+
+        def broken(hand, *args, **kwargs):
+            return status(Gridless(hand), *args, **kwargs)
 
         worker.status = broken
         got = collision_free_grasps(panda(), worker.collider(meshes, poses), grasps, owners)
@@ -116,6 +119,37 @@ def test_bad_input_and_an_error_in_the_worker(scene_and_grasps):
     for a, b, c in zip(got, again, here):
         np.testing.assert_array_equal(a, c)
         np.testing.assert_array_equal(b, c)
+
+
+def test_an_offered_hand_is_read_there_and_a_damaged_file_is_sent_for(scene_and_grasps, monkeypatch, tmp_path):
+    """make-scene offers the worker the hand's disk cache file before it places the objects: the worker reads it,
+    and the request that culls sends no hand arrays. Where the offered file is damaged, the worker asks for the
+    arrays and gets them with the same request. Either way the answers are those culled here."""
+    from labels import collide
+
+    monkeypatch.setenv("SCENEGEN_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(collide, "_HANDS", {})  # hands made under another cache folder are not reused
+    _, meshes, poses, grasps, owners = scene_and_grasps
+    here = collision_free_grasps(panda(), MeshCollider(meshes, poses), grasps, owners)  # fills the cache
+    hand = collide.gripper_hand(panda())
+    assert hand.cache_file is not None and hand.cache_file.startswith(str(tmp_path))
+    for damaged in (False, True):
+        with CullWorker() as worker:
+            sent = []
+            send = worker._conn.send
+            monkeypatch.setattr(worker._conn, "send", lambda msg: (sent.append(msg), send(msg))[1])
+            if damaged:
+                monkeypatch.setattr(collide._Hand, "cache_file", property(lambda self: str(tmp_path / "not_a_cache.npz")))
+                (tmp_path / "not_a_cache.npz").write_bytes(b"damaged")
+            worker.offer_hand(panda())
+            assert sent[0][0] == "hand"
+            got = collision_free_grasps(panda(), worker.collider(meshes, poses), grasps, owners)
+            assert worker.answered == 1  # the worker answered
+            requests = [m for m in sent if m[0] == "status"]
+            assert requests[0][2] is None  # no arrays with the first request
+            assert len(requests) == (2 if damaged else 1) and (requests[-1][2] is not None) == damaged
+        for a, c in zip(got, here):
+            np.testing.assert_array_equal(a, c)
 
 
 def test_a_worker_closed_while_it_starts_ends_at_once():

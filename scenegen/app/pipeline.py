@@ -213,6 +213,8 @@ def build_scene(
     rng_objects, rng_place = streams["objects"], streams["placement"]
     grasp_seed = request.seed if grasp_seed is None else grasp_seed
     cache = {} if grasp_cache is None else grasp_cache
+    if request.sample_grasps and cull_worker is not None:
+        cull_worker.offer_hand(panda(request.hand))  # read there while this process loads and places
     o = request.object_options  # its mesh checks' flags go for the support too (a table with separate legs)
     support = load_asset(request.support, scale=request.support_scale, repair=o.repair, keep_largest=o.keep_largest)
     objects = _load_objects(request, rng_objects, asset_cache)
