@@ -164,7 +164,7 @@ class CullWorker:
     def status(self, hand, scene_key, scene_arrays: dict, T: np.ndarray, exclude: np.ndarray,
                *, eps: float, stop_at_first: bool) -> np.ndarray | None:
         """The kernel's ``(N, P, M)`` answer (:func:`labels.hand_status.launch_status`) computed in the worker,
-        or None where it cannot give one. ``hand`` is a :class:`labels.collide.MeshCollider` hand (its ``key``
+        or None where it cannot give one. ``hand`` is a hand of :func:`labels.collide.gripper_hand` (its ``key``
         and ``arrays``). A hand's and a scene's arrays go with their first request only."""
         if self._conn is None:
             return None

@@ -60,7 +60,7 @@ def read_arrays(path: Path) -> dict[str, np.ndarray] | None:
     except FileNotFoundError:
         return None
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
-        log.debug("cache file %s unreadable (%s): rebuilding it", path, e)
+        log.debug("cache file %s unreadable (%s)", path, e)
         return None
 
 
@@ -77,7 +77,7 @@ def cached_arrays(kind: str, version: int, inputs: list, build: Callable[[], dic
     found = read_arrays(path) if path is not None else None
     if found is not None:
         return found
-    out = build()
+    out = build()  # none yet, or an unreadable one (replaced below)
     if path is not None:
         try:
             with atomic_output(path) as tmp:
