@@ -9,11 +9,13 @@ here: quote it with ``bench_calibrate.py --half check`` for the chosen constants
 
     python benchmarks/calibrate_search.py --log search.jsonl [--candidates 150] [--num 50] [--trials 1]
     python benchmarks/calibrate_search.py --space local --log local.jsonl [--candidates 40] [--num 100]
+    python benchmarks/calibrate_search.py --space local2 --log local2.jsonl [--candidates 70] [--num 100]
 
 ``--space global`` (the default) searches the FleX-protocol switches and the constants over wide ranges;
 ``--space local`` searches today's model family only (the drive kept on at a grip in newtons, the object's
 contact normals, the friction creep, the slow closing and the short, gentle shake) around the defaults, whose
-measurement is its first candidate. A log holds one space's candidates (each line names its space).
+measurement is its first candidate; ``--space local2`` the same around the defaults since the thirteenth session,
+with the closing's length (``close_margin``) and the fingers' collision margin (``finger_margin``) searched too. A log holds one space's candidates (each line names its space).
 
 Needs ``optuna`` (``pip install optuna``; a benchmark's dependency, not the package's).
 """
@@ -91,23 +93,52 @@ LOCAL = [
 SHAKE_REFERENCE = (0.005, 0.049)
 
 
-def local_space(trial) -> dict:
-    """One candidate of ``--space local``: the constants of :data:`LOCAL`, as ``ShakeConfig`` overrides."""
-    c = {name: trial.suggest_float(name, lo, hi, log=log) for name, lo, hi, log in LOCAL}
+#: ``--space local2`` (thirteenth to fifteenth sessions' defaults as its centre): the fields of :data:`LOCAL` that
+#: still move, with ranges about today's values, and the fields measured alone since (the closing's length, the
+#: fingers' collision margin), all searched together. ``shake_scale`` multiplies :data:`SHAKE_REFERENCE2`.
+LOCAL2 = [
+    ("close_speed", 0.015, 0.06, True),
+    ("close_margin", 0.7, 1.1, False),
+    ("friction_creep_time", 0.01, 0.15, True),
+    ("friction_creep_power", 0.0, 2.0, False),
+    ("grip_force", 0.5, 2.5, True),
+    ("contact_depth", 6e-5, 2e-4, True),
+    ("friction_scale", 0.55, 1.0, False),
+    ("contact_damping", 0.15, 0.5, False),
+    ("object_normal_max_tilt", 0.55, 0.85, False),
+    ("finger_margin", 0.0, 0.0015, False),
+    ("shake_scale", 0.4, 2.5, True),
+]
+
+#: the shake amplitudes of the defaults since the twelfth session (3.2 mm, 0.031 rad at 2 Hz)
+SHAKE_REFERENCE2 = (0.0032, 0.031)
+
+#: each local space: its constants, the amplitudes ``shake_scale`` multiplies, and the fields every candidate sets
+LOCAL_SPACES = {
+    "local": (LOCAL, SHAKE_REFERENCE, {"friction_scale": 1.0}),  # contact_friction is the coefficient itself
+    "local2": (LOCAL2, SHAKE_REFERENCE2, {}),
+}
+
+
+def local_space(trial, name: str = "local") -> dict:
+    """One candidate of a local space (``--space local`` or ``local2``), as ``ShakeConfig`` overrides."""
+    fields, reference, fixed = LOCAL_SPACES[name]
+    c = {field: trial.suggest_float(field, lo, hi, log=log) for field, lo, hi, log in fields}
     scale = c.pop("shake_scale")
-    c["shake_amplitude"], c["rotation_amplitude"] = SHAKE_REFERENCE[0] * scale, SHAKE_REFERENCE[1] * scale
-    c["friction_scale"] = 1.0  # contact_friction is the coefficient itself, as when the log began
+    c["shake_amplitude"], c["rotation_amplitude"] = reference[0] * scale, reference[1] * scale
+    c.update(fixed)
     return c
 
 
-def local_defaults() -> dict:
-    """Today's defaults as a ``--space local`` candidate's parameters (enqueued first)."""
+def local_defaults(name: str = "local") -> dict:
+    """Today's defaults as a local space's candidate parameters (enqueued first)."""
     from sim import ShakeConfig
 
+    fields, reference, _ = LOCAL_SPACES[name]
     d = ShakeConfig()
-    out = {name: (d.shake_amplitude / SHAKE_REFERENCE[0] if name == "shake_scale" else getattr(d, name)) for name, *_ in LOCAL}
-    # the coefficient itself (the candidates set friction_scale=1): the object's 1.0, or contact_friction, scaled
-    out["contact_friction"] = (1.0 if d.contact_friction is None else d.contact_friction) * d.friction_scale
+    out = {field: (d.shake_amplitude / reference[0] if field == "shake_scale" else getattr(d, field)) for field, *_ in fields}
+    if "contact_friction" in out:  # the coefficient itself (the candidates set friction_scale=1), scaled
+        out["contact_friction"] = (1.0 if d.contact_friction is None else d.contact_friction) * d.friction_scale
     return out
 
 
@@ -147,8 +178,9 @@ def main() -> None:
     p.add_argument("--enqueue-creep", type=int, default=0, metavar="K",
                    help="first measure the K best logged candidates again with the friction creep on (0.3 s), unless the log "
                         "has them: the replayed candidates were all measured without it")
-    p.add_argument("--space", choices=("global", "local"), default="global",
-                   help="global: the FleX switches and wide ranges; local: today's model family around the defaults")
+    p.add_argument("--space", choices=("global", "local", "local2"), default="global",
+                   help="global: the FleX switches and wide ranges; local: today's model family around the twelfth session's "
+                        "defaults; local2: around today's, with the closing's length and the fingers' margin")
     args = p.parse_args()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = optuna.create_study(direction="maximize", sampler=optuna.samplers.TPESampler(seed=args.seed))
@@ -157,7 +189,7 @@ def main() -> None:
     other = {r.get("space", "global") for r in done} - {args.space}
     if other:
         sys.exit(f"{log}: its candidates were searched in --space {other.pop()}, not {args.space}: use another log")
-    if args.space == "local":
+    if args.space in LOCAL_SPACES:
         _local_search(study, done, log, args)
         return
     for r in done:  # replay: the sampler learns from what was already measured
@@ -199,18 +231,18 @@ def _measure(study, trial, cand: dict, args, log: Path, done: list[dict], extra:
 
 
 def _local_search(study, done: list[dict], log: Path, args) -> None:
-    """``--space local``: replay the log, measure the defaults first unless logged, then sample."""
+    """A local space: replay the log, measure the defaults first unless logged, then sample."""
     import optuna
     import optuna.distributions as D
 
-    dists = {name: D.FloatDistribution(lo, hi, log=lg) for name, lo, hi, lg in LOCAL}
+    dists = {name: D.FloatDistribution(lo, hi, log=lg) for name, lo, hi, lg in LOCAL_SPACES[args.space][0]}
     for r in done:
         study.add_trial(optuna.trial.create_trial(params=r["params"], distributions=dists, value=r["objective"]))
     if not done:
-        study.enqueue_trial(local_defaults())
+        study.enqueue_trial(local_defaults(args.space))
     while len(done) < args.candidates:
         trial = study.ask()
-        _measure(study, trial, local_space(trial), args, log, done, {"space": "local"})
+        _measure(study, trial, local_space(trial, args.space), args, log, done, {"space": args.space})
     _report_best(done)
 
 
