@@ -204,7 +204,8 @@ class CalibrationModel:
 
 
 #: ShakeConfig fields of the vote and of speed alone, which a model's simulator inputs may differ in
-_VOTE_FIELDS = ("trials", "success_threshold", "trial_position_sigma", "trial_rotation_sigma", "seed", "skip_distance")
+_VOTE_FIELDS = ("trials", "success_threshold", "trial_variation", "trial_position_sigma", "trial_rotation_sigma", "seed",
+                "skip_distance")
 
 
 def _threads() -> int:

@@ -13,11 +13,12 @@ __all__ = ["ADDED_FIELDS", "ShakeConfig"]
 #: the benchmarks' caches), each with the value that a record made before the field existed stands for
 ADDED_FIELDS = {"rotation_pivot": None, "shake_axis": "approach", "gravity": 0.0, "torsion_length": None, "contact_normal": "hand",
                 "hand_mass": None, "friction_creep_time": None, "friction_creep_power": 0.0,
-                "friction_scale": 1.0, "rolling_friction": None, "torsional_friction": None, "hold_time": 0.0}
+                "friction_scale": 1.0, "rolling_friction": None, "torsional_friction": None, "hold_time": 0.0,
+                "trial_variation": "pose"}
 
 
 #: fields checked otherwise than "> 0" in ``ShakeConfig.__post_init__``: not numbers, or any sign
-_NOT_POSITIVE = ("seed", "finger_tip_inset", "finger_margin", "finger_edge_radius", "squeeze", "success_test", "rotation_pivot",
+_NOT_POSITIVE = ("seed", "trial_variation", "finger_tip_inset", "finger_margin", "finger_edge_radius", "squeeze", "success_test", "rotation_pivot",
                  "shake_axis", "contact_normal")
 #: fields that must be finite and >= 0, with the unit their error names
 _NON_NEGATIVE = {"gravity": " (m/s^2)", "hold_time": " (s)", "friction_creep_power": "", "hand_drive_damping": ""}
@@ -110,14 +111,20 @@ class ShakeConfig:
         skip_distance: speed only, labels unchanged: a point farther than this from every box of the hand
             (grown by ``touch_distance``) is skipped until the object has moved this far relative to the
             hand, when the points are scanned again (m).
-        trials: runs per grasp: the grasp as given, and ``trials - 1`` copies moved by a small random rigid
-            motion in the gripper frame; ``success_fraction`` is the fraction held. Default 1 since 2026-12-20:
-            with the default drive a 3-run vote agrees with FleX no better than one run (``docs/sim.md``); with
-            the mass-scaled grip that stops (the default until then) one run flipped 1 grasp in 9 on the ACRONYM
-            Mug under a 10 micrometre shift, and 3 runs were the default.
+        trials: runs per grasp (see ``trial_variation``); ``success_fraction`` is the fraction held. Default 3
+            since the sixteenth session, on three samplings of the surface: one run's label depends on where the
+            surface points fall (two samplings agree on 0.89-0.92 of the grasps), and their vote agrees with
+            FleX better than any one of them (``docs/sim.md``, "The vote over surface samplings"). 1 from
+            2026-12-20 until then (a vote over perturbed poses agreed no better than one run).
         success_threshold: ``object_in_gripper`` is 1 when at least this fraction of the runs held the object
             (and the grasp as given stayed finite): with 3 runs, 2 of 3 (against FleX the same agreement as 4 of
             5 at 1.5 times the speed, ``docs/sim.md``). With ``trials = 1`` it is the single run's outcome.
+        trial_variation: what differs between the runs of a grasp. ``"pose"``: the grasp as given, then copies
+            moved by ``trial_position_sigma`` and ``trial_rotation_sigma``. ``"cloud"``: the same pose each time,
+            with the object's surface points sampled afresh for run ``t`` (seed ``seed + t``), so the vote
+            averages how the surface is discretised and leaves the grasp where it is (the default). Runs stop
+            where the label is decided: with 3 runs and 2 of 3, the third is made only where the first two
+            disagree.
         trial_position_sigma: standard deviation of the perturbation's translation per axis (m).
         trial_rotation_sigma: standard deviation of the perturbation's rotation vector per axis (rad).
         cloud_points: surface points sampled on the object (area-weighted).
@@ -229,8 +236,9 @@ class ShakeConfig:
     finger_edge_radius: float = 0.002
     touch_distance: float = 0.001
     skip_distance: float = 0.005
-    trials: int = 1
+    trials: int = 3
     success_threshold: float = 0.66
+    trial_variation: Literal["pose", "cloud"] = "cloud"
     trial_position_sigma: float = 0.001
     trial_rotation_sigma: float = 0.01
     cloud_points: int = 20000
@@ -266,6 +274,8 @@ class ShakeConfig:
             raise ValueError(f"ShakeConfig.contact_normal must be 'hand' or 'object', got {self.contact_normal!r}")
         if not (0 < self.object_normal_max_tilt < np.pi / 2):
             raise ValueError(f"ShakeConfig.object_normal_max_tilt must be in (0, pi/2) rad, got {self.object_normal_max_tilt}")
+        if self.trial_variation not in ("pose", "cloud"):
+            raise ValueError(f"ShakeConfig.trial_variation must be 'pose' or 'cloud', got {self.trial_variation!r}")
         if self.success_test not in ("touch", "opening"):
             raise ValueError(f"ShakeConfig.success_test must be 'touch' or 'opening', got {self.success_test!r}")
         for k, v in asdict(self).items():

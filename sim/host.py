@@ -11,7 +11,7 @@ import logging
 import os
 import re
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 
@@ -388,9 +388,10 @@ def shake(
 
     Returns:
         Quality arrays, each ``(N,)``: ``success_fraction`` (float64), the fraction of ``config.trials``
-        runs (the grasp as given and ``trials - 1`` slightly perturbed copies) in which the object was
+        runs (the grasp as given and ``trials - 1`` slightly perturbed copies, or with
+        ``trial_variation="cloud"`` the grasp on ``trials`` samplings of the surface) in which the object was
         held; ``object_in_gripper`` (int64 0/1), 1 where that fraction reaches ``config.success_threshold``;
-        and, of the grasp as given, the object's motion relative to the hand during closing and shaking,
+        and, of the grasp as given (the first run), the object's motion relative to the hand during closing and shaking,
         linear (m) and angular (rad), ``started_in_collision`` and ``non_finite`` (int64 flags; a
         non-finite grasp is a failure with infinite shaking motion).
     """
@@ -402,6 +403,10 @@ def shake(
     if n == 0:
         return {k: np.zeros(0, np.float64 if k in FLOAT_QUALITY_KEYS else np.int64) for k in QUALITY_KEYS}
     k_trials = config.trials
+    # the label: held in at least success_threshold of the runs (2 of 3 with 3 runs), never a non-finite grasp
+    need = int(np.ceil(config.success_threshold * k_trials - 1e-9))
+    if k_trials > 1 and config.trial_variation == "cloud":
+        return _cloud_vote(asset, T, config, gripper, device, workers, batch, progress, need)
     if k_trials > 1:  # trial 0 is the grasp as given, the others perturbed around it
         T = np.concatenate([T] + [T @ _perturbation(T, config, t) for t in range(1, k_trials)])
         if progress:
@@ -411,9 +416,33 @@ def shake(
     held = out["object_in_gripper"].reshape(k_trials, n)
     out = {k: v[:n] for k, v in out.items()}  # trial 0, the grasp as given: its motions and flags
     out["success_fraction"] = held.mean(axis=0)
-    # the label: held in at least success_threshold of the runs (2 of 3 with 3 runs; one run by default), never a non-finite grasp
-    need = int(np.ceil(config.success_threshold * k_trials - 1e-9))
     out["object_in_gripper"] = ((held.sum(axis=0) >= need) & (out["non_finite"] == 0)).astype(np.int64)
+    return out
+
+
+def _cloud_vote(asset, T, config: ShakeConfig, gripper: Gripper, device, workers, batch, progress, need: int) -> dict[str, np.ndarray]:
+    """``trial_variation="cloud"``: run ``t`` labels the grasps on the surface sampled with ``seed + t``, and only
+    those whose vote is still open: a grasp held ``need`` times, or that can no longer be, is decided, so later
+    runs could not change its label (with 3 runs and 2 of 3, the third runs only where the first two disagree).
+    ``success_fraction`` is the fraction of the runs a grasp had; the motions and flags are the first run's."""
+    n, k_trials = len(T), config.trials
+    held = np.zeros(n, np.int64)
+    runs = np.zeros(n, np.int64)
+    out: dict[str, np.ndarray] = {}
+    for t in range(k_trials):
+        open_ = np.flatnonzero((held < need) & (held + (k_trials - t) >= need))
+        if len(open_) == 0:
+            break
+        step = None if progress is None else (lambda done, t=t, m=len(open_): progress(min(n, n * t // k_trials + done * n // (m * k_trials))))
+        r = _run_all(asset, T[open_], replace(config, seed=config.seed + t), gripper, device, workers, batch, step)
+        if t == 0:
+            out = r
+        held[open_] += r["object_in_gripper"]
+        runs[open_] += 1
+    out["success_fraction"] = held / np.maximum(runs, 1)
+    out["object_in_gripper"] = ((held >= need) & (out["non_finite"] == 0)).astype(np.int64)
+    if progress:
+        progress(n)
     return out
 
 

@@ -337,12 +337,12 @@ def _kill_and_expect_no_orphans(args: list[str]) -> None:
 def test_simulator_workers_end_when_label_grasps_is_killed(tmp_path):
     """The shake simulator's CPU worker pool has the same watchdog: SIGKILL of label-grasps ends its workers."""
     g = tmp_path / "box.h5"
-    r = subprocess.run([sys.executable, "-m", "scenegen.app.cli", "sample-grasps", "demo:box", "--grasps", "200", "--out", str(g)],
+    r = subprocess.run([sys.executable, "-m", "scenegen.app.cli", "sample-grasps", "demo:box", "--grasps", "600", "--out", str(g)],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    # 200 grasps x 3 runs = 600: two batches of 512, two workers
-    _kill_and_expect_no_orphans([sys.executable, "-m", "scenegen.app.cli", "label-grasps", str(g), "--workers", "2", "--chunk", "200",
-                                 "--trials", "3"])
+    # 600 grasps, one run each: two batches of 512, two workers
+    _kill_and_expect_no_orphans([sys.executable, "-m", "scenegen.app.cli", "label-grasps", str(g), "--workers", "2", "--chunk", "600",
+                                 "--trials", "1"])
 
 
 def test_a_refused_contact_graspnet_export_leaves_nothing(reference, tmp_path):

@@ -253,7 +253,8 @@ def test_contact_constants_follow_the_grip():
     objects are squeezed at most mass * max_grip_acceleration and integrated with shorter steps, never
     longer than dt; a grip proportional to mass (the default until 2026-12-20) gives the same contact frequency on
     every object, sqrt(grip_acceleration / contact_depth) (400 rad/s with the contact of those days), and 1 ms steps."""
-    assert ShakeConfig().grip_force == 1.0 and ShakeConfig().squeeze == "motor" and ShakeConfig().trials == 1
+    assert ShakeConfig().grip_force == 1.0 and ShakeConfig().squeeze == "motor"
+    assert ShakeConfig().trials == 3 and ShakeConfig().trial_variation == "cloud"
     for c in (ShakeConfig(grip_force=None), ShakeConfig(), ShakeConfig(grip_force=None, **OLD_CONTACT)):
         for mass in (1e-4, 1e-3, 0.0158, 0.5, 5.0):
             grip, k, damping, dt = c.contact(mass)
@@ -323,11 +324,30 @@ def test_skipping_far_points_changes_no_label(mug_asset):
         np.testing.assert_array_equal(fast[k], every_step[k], err_msg=k)
 
 
+def test_a_vote_over_surface_samplings_is_the_runs_with_each_seed(mug_asset):
+    """``trial_variation="cloud"``: every run labels the grasp as given, on the surface sampled with seed + run;
+    the label is those runs' vote (2 of 3), the third run made only where the first two disagree, and the
+    motions are the first run's."""
+    T = mug_asset.grasps.transforms[::100]  # 20 grasps
+    cfg = dataclasses.replace(CFG, trials=3, trial_variation="cloud")
+    vote = shake(mug_asset, T, config=cfg, workers=2, batch=8)
+    runs = [shake(mug_asset, T, config=dataclasses.replace(CFG, seed=CFG.seed + t)) for t in range(3)]
+    held = np.stack([r["object_in_gripper"] for r in runs])
+    split = held[0] != held[1]
+    assert split.any() and (~split).any()  # the samplings disagree on some grasps, agree on others
+    np.testing.assert_array_equal(vote["object_in_gripper"], (held.sum(axis=0) >= 2).astype(np.int64))
+    np.testing.assert_array_equal(vote["success_fraction"], np.where(split, held.mean(axis=0), held[0]))
+    for k in ("object_motion_during_closing_linear", "object_motion_during_shaking_angular", "non_finite"):
+        np.testing.assert_array_equal(vote[k], runs[0][k], err_msg=k)
+    with pytest.raises(ValueError, match="trial_variation"):
+        ShakeConfig(trial_variation="mesh")
+
+
 def test_trials_give_a_success_fraction_independent_of_batching(mug_asset):
     T = mug_asset.grasps.transforms[::100]  # 20 grasps
     one = shake(mug_asset, T, config=CFG)
     np.testing.assert_array_equal(one["success_fraction"], one["object_in_gripper"])
-    cfg = dataclasses.replace(CFG, trials=3)
+    cfg = dataclasses.replace(CFG, trials=3, trial_variation="pose")  # the vote over perturbed copies
     three = shake(mug_asset, T, config=cfg)
     for k in one:  # the grasp as given is trial 0: its motions and flags are unchanged
         if k not in ("success_fraction", "object_in_gripper"):

@@ -225,8 +225,9 @@ def _parser() -> argparse.ArgumentParser:
     lg.add_argument("--chunk", type=_positive(int),
                     help="grasps labelled between two saves (default 512 on CPU, 4096 on CUDA: one GPU batch fills more of the device)")
     lg.add_argument("--trials", type=_positive(int),
-                    help="runs per grasp: the grasp and slightly perturbed copies (default 1, a single run); success_fraction = "
-                    "fraction held, object_in_gripper = held in at least 66%% of them (3: 2 of 3)")
+                    help="runs per grasp, each on its own sampling of the object's surface (default 3; 1: a single run, 2-3x "
+                    "faster); object_in_gripper = held in at least 66%% of them (2 of 3; the third run only where the first "
+                    "two disagree), success_fraction = the fraction of its runs held")
     lg.add_argument("--mesh-root", metavar="DIR", help="root that object/file is relative to")
     _add_mesh_checks(lg)
     lg.add_argument("--calibration", metavar="MODEL.json", help="also write calibrated labels (source 'calibrated') with this model from `scenegen calibrate`")
@@ -239,7 +240,7 @@ def _parser() -> argparse.ArgumentParser:
     ca.add_argument("--source", default="flex", help="the reference labels' source under grasps/qualities/ (default flex)")
     ca.add_argument("--num", type=_int_in(1, MAX_GRASPS), metavar="N", help="grasps per file (a fixed subsample; default all)")
     ca.add_argument("--sim", action="store_true", help="also take the shake simulator's outcomes as inputs (slower to fit and to apply)")
-    ca.add_argument("--trials", type=_positive(int), help="simulator runs per grasp with --sim (default 1; label-grasps --calibration then needs the same --trials)")
+    ca.add_argument("--trials", type=_positive(int), help="simulator runs per grasp with --sim (default 3; label-grasps --calibration then needs the same --trials)")
     ca.add_argument("--device", default="cpu", help="simulator device with --sim: cpu or cuda[:N]")
     ca.add_argument("--seed", type=_int_in(0, MAX_SEED), default=0, help="random seed of the subsample and the fit")
     return p
