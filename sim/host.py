@@ -387,11 +387,12 @@ def shake(
         progress: called with the number of grasps done.
 
     Returns:
-        Quality arrays, each ``(N,)``: ``success_fraction`` (float64), the fraction of ``config.trials``
-        runs (the grasp as given and ``trials - 1`` slightly perturbed copies, or with
-        ``trial_variation="cloud"`` the grasp on ``trials`` samplings of the surface) in which the object was
-        held; ``object_in_gripper`` (int64 0/1), 1 where that fraction reaches ``config.success_threshold``;
-        and, of the grasp as given (the first run), the object's motion relative to the hand during closing and shaking,
+        Quality arrays, each ``(N,)``: ``success_fraction`` (float64), the fraction of the grasp's runs in
+        which the object was held (``trial_variation="cloud"``, the default: the grasp on up to ``trials``
+        samplings of the surface, the runs stopping once the label is decided; ``"pose"``: the grasp as given
+        and ``trials - 1`` slightly perturbed copies); ``object_in_gripper`` (int64 0/1), 1 where the object
+        was held in at least ``config.success_threshold`` of ``trials`` runs; and, of the first run (the grasp
+        as given), the object's motion relative to the hand during closing and shaking,
         linear (m) and angular (rad), ``started_in_collision`` and ``non_finite`` (int64 flags; a
         non-finite grasp is a failure with infinite shaking motion).
     """
