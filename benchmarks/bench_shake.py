@@ -87,8 +87,8 @@ def report(path, mesh_root, args) -> tuple[np.ndarray, np.ndarray]:
     if rows:
         print("  by offset of the object's z axis: " + "; ".join(rows))
     print(f"the other {rest.n} grasps: precision {rest.precision:.3f}  recall {rest.recall:.3f}  accuracy {rest.accuracy:.3f}")
-    print(f"speed: {len(T) / dt:.1f} grasps/s ({dt:.1f} s){f', {config.trials} runs per grasp' if config.trials > 1 else ''}")
-    if config.trials > 1:  # how the fraction held over perturbed runs predicts FleX's label
+    print(f"speed: {len(T) / dt:.1f} grasps/s ({dt:.1f} s){f', up to {config.trials} runs per grasp' if config.trials > 1 else ''}")
+    if config.trials > 1:  # how the fraction held over the runs predicts FleX's label
         frac = q["success_fraction"]
         rows = [f"{v:.2f}: n {int((frac == v).sum())} FleX {ref[frac == v].mean():.2f}" for v in np.unique(frac)]
         print("FleX success by our success_fraction: " + "; ".join(rows))
@@ -140,7 +140,7 @@ def main() -> None:
     p.add_argument("--device", default="cpu")
     p.add_argument("--num", type=int, default=2000, help="grasps per file")
     p.add_argument("--workers", type=int, default=None)
-    p.add_argument("--trials", type=int, default=None, help="runs per grasp (default ShakeConfig.trials, 1); > 1 prints success_fraction vs FleX and a one-run comparison")
+    p.add_argument("--trials", type=int, default=None, help="runs per grasp (default ShakeConfig.trials, 3); > 1 prints success_fraction vs FleX and a one-run comparison")
     p.add_argument("--reference", type=int, default=200, help="grasps for the no-skipping reference run (0: none)")
     p.add_argument("--speed", action="store_true", help="speed only: the files need no FleX labels (e.g. `scenegen sample-grasps demo:mug --out F.h5`)")
     p.add_argument("--compare", type=int, default=256, help="with --speed on a device other than cpu: grasps also labelled on the CPU")
