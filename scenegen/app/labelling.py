@@ -130,7 +130,7 @@ def label_files(
             g.qualities[CALIBRATED] = cq
             update_qualities(j.path, CALIBRATED, cq)
         ok = np.asarray(q["object_in_gripper"]) > 0
-        runs = f"; mean success_fraction over up to {config.trials} runs {np.nanmean(q['success_fraction']):.3f}" if config.trials > 1 else ""
+        runs = f"; mean success_fraction over {config.trials} runs {np.nanmean(q['success_fraction']):.3f}" if config.trials > 1 else ""
         text = f"labelled {len(j.todo)} grasps of {j.path} in {time.perf_counter() - t0:.1f} s: {ok.mean():.3f} succeed (source {SOURCE!r}){runs}"
         for other, metrics in g.qualities.items():  # e.g. ACRONYM's FleX labels: how far to trust ours here
             if other != SOURCE and "object_in_gripper" in metrics:
