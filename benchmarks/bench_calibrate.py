@@ -70,7 +70,7 @@ def grasp_files(sources: list[str | Path]) -> list[Path]:
 #: fields that have no effect while another is at its value before it existed (``sim.config.ADDED_FIELDS``): left out
 #: of the cache's key then (the tilt keyed as before it existed)
 _DEPENDENT_FIELDS = {"object_normal_max_tilt": "contact_normal", "hand_inertia": "hand_mass", "hand_drive_frequency": "hand_mass",
-                     "hand_drive_damping": "hand_mass"}
+                     "hand_drive_damping": "hand_mass", "firm_hold_translation": "firm_hold_rotation"}
 
 
 def _cache_fields(config: ShakeConfig) -> dict:
@@ -78,6 +78,11 @@ def _cache_fields(config: ShakeConfig) -> dict:
     for k, on in _DEPENDENT_FIELDS.items():
         if fields[on] == ADDED_FIELDS[on]:
             del fields[k]
+    if fields["trials"] == 1 or fields["trial_variation"] == "pose":  # one run, or the pose vote: no firm holds
+        fields.pop("firm_hold_rotation")
+        fields.pop("firm_hold_translation", None)
+        if fields["trials"] == 1:  # one run is the same run whatever the vote would vary
+            fields["trial_variation"] = ADDED_FIELDS["trial_variation"]
     # a field added after the key was defined is left out while at the value that stood for it, so outcomes cached
     # before it existed stay valid
     return {k: v for k, v in fields.items() if not (k in ADDED_FIELDS and v == ADDED_FIELDS[k])}

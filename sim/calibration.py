@@ -204,7 +204,8 @@ class CalibrationModel:
 
 
 #: ShakeConfig fields of the vote and of speed alone, which a model's simulator inputs may differ in
-_VOTE_FIELDS = ("trials", "success_threshold", "trial_variation", "trial_position_sigma", "trial_rotation_sigma", "seed",
+_VOTE_FIELDS = ("trials", "success_threshold", "trial_variation", "firm_hold_rotation", "firm_hold_translation",
+                "trial_position_sigma", "trial_rotation_sigma", "seed",
                 "skip_distance")
 
 

@@ -14,7 +14,7 @@ __all__ = ["ADDED_FIELDS", "ShakeConfig"]
 ADDED_FIELDS = {"rotation_pivot": None, "shake_axis": "approach", "gravity": 0.0, "torsion_length": None, "contact_normal": "hand",
                 "hand_mass": None, "friction_creep_time": None, "friction_creep_power": 0.0,
                 "friction_scale": 1.0, "rolling_friction": None, "torsional_friction": None, "hold_time": 0.0,
-                "trial_variation": "pose"}
+                "trial_variation": "pose", "firm_hold_rotation": None}
 
 
 #: fields checked otherwise than "> 0" in ``ShakeConfig.__post_init__``: not numbers, or any sign
@@ -25,7 +25,7 @@ _NON_NEGATIVE = {"gravity": " (m/s^2)", "hold_time": " (s)", "friction_creep_pow
 #: lengths that may be off (None), else finite and >= 0 (m)
 _OPTIONAL_LENGTHS = ("torsion_length", "rolling_friction", "torsional_friction")
 #: fields that may be off (None), else > 0
-_OPTIONAL = ("grip_force", "contact_friction", "hand_mass", "friction_creep_time")
+_OPTIONAL = ("grip_force", "contact_friction", "hand_mass", "friction_creep_time", "firm_hold_rotation")
 
 
 @dataclass(frozen=True)
@@ -125,6 +125,14 @@ class ShakeConfig:
             averages how the surface is discretised and leaves the grasp where it is (the default). Runs stop
             where the label is decided: with 3 runs and 2 of 3, the third is made only where the first two
             disagree.
+        firm_hold_rotation: with ``trial_variation="cloud"``, a first run that held the object while it turned
+            less than this (rad) and moved less than ``firm_hold_translation`` relative to the hand during the
+            shake decides the grasp alone: no further runs are made for it (``success_fraction`` 1 of 1). A
+            second sampling flips only 1-2 % of such firm holds, against 3 % of all holds and 10 % of drops, so
+            this changes 0.5 % of the vote's labels and saves a fifth of its runs (``docs/sim.md``, "Firm
+            holds end the vote"). None: every grasp gets the full vote. Default 0.1 since the seventeenth
+            session (None before).
+        firm_hold_translation: the firm hold's bound on the object's linear motion during the shake (m).
         trial_position_sigma: standard deviation of the perturbation's translation per axis (m).
         trial_rotation_sigma: standard deviation of the perturbation's rotation vector per axis (rad).
         cloud_points: surface points sampled on the object (area-weighted).
@@ -239,6 +247,8 @@ class ShakeConfig:
     trials: int = 3
     success_threshold: float = 0.66
     trial_variation: Literal["pose", "cloud"] = "cloud"
+    firm_hold_rotation: float | None = 0.1
+    firm_hold_translation: float = 0.01
     trial_position_sigma: float = 0.001
     trial_rotation_sigma: float = 0.01
     cloud_points: int = 20000

@@ -13,6 +13,7 @@ import re
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from multiprocessing import get_context
 
 import numpy as np
@@ -389,9 +390,10 @@ def shake(
     Returns:
         Quality arrays, each ``(N,)``: ``success_fraction`` (float64), the fraction of the grasp's runs in
         which the object was held (``trial_variation="cloud"``, the default: the grasp on up to ``trials``
-        samplings of the surface, the runs stopping once the label is decided; ``"pose"``: the grasp as given
-        and ``trials - 1`` slightly perturbed copies); ``object_in_gripper`` (int64 0/1), 1 where the object
-        was held in at least ``config.success_threshold`` of ``trials`` runs; and, of the first run (the grasp
+        samplings of the surface, the runs stopping once the label is decided or the first run held firmly,
+        ``config.firm_hold_rotation``; ``"pose"``: the grasp as given and ``trials - 1`` slightly perturbed
+        copies); ``object_in_gripper`` (int64 0/1), 1 where the object was held in at least
+        ``config.success_threshold`` of ``trials`` runs or firmly in the first; and, of the first run (the grasp
         as given), the object's motion relative to the hand during closing and shaking,
         linear (m) and angular (rad), ``started_in_collision`` and ``non_finite`` (int64 flags; a
         non-finite grasp is a failure with infinite shaking motion).
@@ -424,27 +426,44 @@ def shake(
 def _cloud_vote(asset, T, config: ShakeConfig, gripper: Gripper, device, workers, batch, progress, need: int) -> dict[str, np.ndarray]:
     """``trial_variation="cloud"``: run ``t`` labels the grasps on the surface sampled with ``seed + t``, and only
     those whose vote is still open: a grasp held ``need`` times, or that can no longer be, is decided, so later
-    runs could not change its label (with 3 runs and 2 of 3, the third runs only where the first two disagree).
+    runs could not change its label (with 3 runs and 2 of 3, the third runs only where the first two disagree);
+    so is a firm hold in the first run (:func:`_firm_holds`), whose label is "held".
     ``success_fraction`` is the fraction of the runs a grasp had; the motions and flags are the first run's."""
     n, k_trials = len(T), config.trials
     held = np.zeros(n, np.int64)
     runs = np.zeros(n, np.int64)
+    firm = np.zeros(n, bool)
     out: dict[str, np.ndarray] = {}
     for t in range(k_trials):
-        open_ = np.flatnonzero((held < need) & (held + (k_trials - t) >= need))
+        open_ = np.flatnonzero((held < need) & (held + (k_trials - t) >= need) & ~firm)
         if len(open_) == 0:
             break
         step = None if progress is None else (lambda done, t=t, m=len(open_): progress(min(n, n * t // k_trials + done * n // (m * k_trials))))
         r = _run_all(asset, T[open_], replace(config, seed=config.seed + t), gripper, device, workers, batch, step)
         if t == 0:
             out = r
+            firm = _firm_holds(r, config)
         held[open_] += r["object_in_gripper"]
         runs[open_] += 1
     out["success_fraction"] = held / np.maximum(runs, 1)
-    out["object_in_gripper"] = ((held >= need) & (out["non_finite"] == 0)).astype(np.int64)
+    out["object_in_gripper"] = (((held >= need) | firm) & (out["non_finite"] == 0)).astype(np.int64)
     if progress:
         progress(n)
     return out
+
+
+def _firm_holds(run: dict[str, np.ndarray], config: ShakeConfig) -> np.ndarray:
+    """``(N,)`` bool: the grasps one run held firmly, the object turning less than ``config.firm_hold_rotation``
+    (rad) and moving less than ``config.firm_hold_translation`` (m) relative to the hand while shaken; all False
+    where ``firm_hold_rotation`` is None."""
+    if config.firm_hold_rotation is None:
+        return np.zeros(len(run["object_in_gripper"]), bool)
+    return (
+        (run["object_in_gripper"] > 0)
+        & (run["non_finite"] == 0)
+        & (run["object_motion_during_shaking_angular"] < config.firm_hold_rotation)
+        & (run["object_motion_during_shaking_linear"] < config.firm_hold_translation)
+    )
 
 
 #: Perturbations are looked up in a table of this many draws per trial, by a hash of the grasp's pose.
@@ -478,8 +497,26 @@ def _perturbation(T: np.ndarray, config: ShakeConfig, trial: int) -> np.ndarray:
     return out
 
 
+#: the fewest grasps worth a CPU process of their own: a worker's first task costs it about a second to start
+_MIN_PART = 64
+#: CPU process pools by size, kept across calls (a vote's runs and a file's chunks reuse the started workers)
+_POOLS: dict[int, ProcessPoolExecutor] = {}
+
+
+def _pool(workers: int) -> ProcessPoolExecutor:
+    """The kept pool of ``workers`` spawned processes; each ends when this process does, however it ends (a
+    killed labelling run leaves no workers)."""
+    pool = _POOLS.get(workers)
+    if pool is None:
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=watch_parent, initargs=(os.getpid(),))
+        _POOLS[workers] = pool
+    return pool
+
+
 def _run_all(asset, T, config, gripper, device, workers, batch, progress) -> dict[str, np.ndarray]:
-    """One simulation run of every grasp in ``T``: one batch on CUDA, chunks over processes on CPU."""
+    """One simulation run of every grasp in ``T``: one batch on CUDA; on CPU, parts of at most ``batch`` grasps,
+    and at least one per worker where each gets ``_MIN_PART`` grasps, run over processes (in this one where
+    there is a single part or worker). A grasp's outcome does not depend on its part."""
     n = len(T)
     obj = _Object.of(asset)
     if not device.startswith("cpu"):
@@ -487,21 +524,27 @@ def _run_all(asset, T, config, gripper, device, workers, batch, progress) -> dic
         if progress:
             progress(n)
         return out
-    workers = workers or max(1, min(os.cpu_count() or 1, (n + batch - 1) // batch))
-    chunks = [T[s : s + batch] for s in range(0, n, batch)]
-    if workers == 1:
-        parts = []
+    workers = workers or os.cpu_count() or 1
+    n_parts = max(-(-n // batch), min(workers, -(-n // _MIN_PART)))
+    chunks = np.array_split(T, n_parts)
+    parts = []
+    if workers == 1 or n_parts == 1:
         for c in chunks:
             parts.append(_run(obj, c, config, gripper, "cpu"))
             if progress:
                 progress(sum(len(p["object_in_gripper"]) for p in parts))
     else:
-        # each worker ends when this process does, however it ends (a killed labelling run leaves no workers)
-        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=watch_parent, initargs=(os.getpid(),)) as pool:
-            futures = [pool.submit(_run, obj, c, config, gripper, "cpu") for c in chunks]
-            parts = []
+        size = min(workers, n_parts)
+        futures = [_pool(size).submit(_run, obj, c, config, gripper, "cpu") for c in chunks]
+        try:
             for f in futures:
                 parts.append(f.result())
                 if progress:
                     progress(sum(len(p["object_in_gripper"]) for p in parts))
+        except BaseException as e:
+            for f in futures:  # the kept pool must not go on with this call's remaining parts
+                f.cancel()
+            if isinstance(e, BrokenProcessPool):  # a worker died: the next call starts a fresh pool
+                _POOLS.pop(size, None)
+            raise
     return {k: np.concatenate([p[k] for p in parts]) for k in _RUN_KEYS}

@@ -327,9 +327,9 @@ def test_skipping_far_points_changes_no_label(mug_asset):
 def test_a_vote_over_surface_samplings_is_the_runs_with_each_seed(mug_asset):
     """``trial_variation="cloud"``: every run labels the grasp as given, on the surface sampled with seed + run;
     the label is those runs' vote (2 of 3), the third run made only where the first two disagree, and the
-    motions are the first run's."""
+    motions are the first run's. A firm hold in the first run (``firm_hold_rotation``) ends its vote there."""
     T = mug_asset.grasps.transforms[::100]  # 20 grasps
-    cfg = dataclasses.replace(CFG, trials=3, trial_variation="cloud")
+    cfg = dataclasses.replace(CFG, trials=3, trial_variation="cloud", firm_hold_rotation=None)
     vote = shake(mug_asset, T, config=cfg, workers=2, batch=8)
     runs = [shake(mug_asset, T, config=dataclasses.replace(CFG, seed=CFG.seed + t)) for t in range(3)]
     held = np.stack([r["object_in_gripper"] for r in runs])
@@ -339,8 +339,33 @@ def test_a_vote_over_surface_samplings_is_the_runs_with_each_seed(mug_asset):
     np.testing.assert_array_equal(vote["success_fraction"], np.where(split, held.mean(axis=0), held[0]))
     for k in ("object_motion_during_closing_linear", "object_motion_during_shaking_angular", "non_finite"):
         np.testing.assert_array_equal(vote[k], runs[0][k], err_msg=k)
+    # firm holds: the first run's holds with the least motion while shaken decide alone, held 1 of 1; the bound
+    # is set to take in a first-run hold that the second run dropped, so the vote and the early label differ
+    turned = runs[0]["object_motion_during_shaking_angular"]
+    rot = 1.01 * float(turned[(held[0] > 0) & split].max())
+    firm = (held[0] > 0) & (turned < rot)
+    assert (firm & split).any() and (split & ~firm).any() and ((held[0] > 0) & ~firm).any()
+    early = shake(mug_asset, T, config=dataclasses.replace(cfg, firm_hold_rotation=rot, firm_hold_translation=1.0))
+    np.testing.assert_array_equal(early["object_in_gripper"], ((held.sum(axis=0) >= 2) | firm).astype(np.int64))
+    np.testing.assert_array_equal(early["success_fraction"], np.where(firm, 1.0, vote["success_fraction"]))
     with pytest.raises(ValueError, match="trial_variation"):
         ShakeConfig(trial_variation="mesh")
+
+
+def test_a_call_under_one_batch_is_shared_by_the_workers_of_a_kept_pool(mug_asset):
+    """On CPU, grasps fewer than one batch are still split over the workers (at least 64 each), in a process
+    pool kept for the next call, with the outcomes of one process."""
+    from sim import host
+
+    T = mug_asset.grasps.transforms[:130]
+    alone = shake(mug_asset, T, config=CFG, workers=1)
+    shared = shake(mug_asset, T, config=CFG, workers=2)
+    pool = host._POOLS[2]
+    for k in alone:
+        np.testing.assert_array_equal(shared[k], alone[k], err_msg=k)
+    again = shake(mug_asset, T[:70], config=CFG, workers=2)
+    assert host._POOLS[2] is pool and len(pool._processes) == 2  # the same two workers took the next call
+    np.testing.assert_array_equal(again["object_in_gripper"], alone["object_in_gripper"][:70])
 
 
 def test_trials_give_a_success_fraction_independent_of_batching(mug_asset):
