@@ -14,7 +14,7 @@ __all__ = ["ADDED_FIELDS", "ShakeConfig"]
 ADDED_FIELDS = {"rotation_pivot": None, "shake_axis": "approach", "gravity": 0.0, "torsion_length": None, "contact_normal": "hand",
                 "hand_mass": None, "friction_creep_time": None, "friction_creep_power": 0.0,
                 "friction_scale": 1.0, "rolling_friction": None, "torsional_friction": None, "hold_time": 0.0,
-                "trial_variation": "pose", "firm_hold_rotation": None}
+                "trial_variation": "pose", "firm_hold_rotation": None, "still_time": None}
 
 
 #: fields checked otherwise than "> 0" in ``ShakeConfig.__post_init__``: not numbers, or any sign
@@ -25,7 +25,7 @@ _NON_NEGATIVE = {"gravity": " (m/s^2)", "hold_time": " (s)", "friction_creep_pow
 #: lengths that may be off (None), else finite and >= 0 (m)
 _OPTIONAL_LENGTHS = ("torsion_length", "rolling_friction", "torsional_friction")
 #: fields that may be off (None), else > 0
-_OPTIONAL = ("grip_force", "contact_friction", "hand_mass", "friction_creep_time", "firm_hold_rotation")
+_OPTIONAL = ("grip_force", "contact_friction", "hand_mass", "friction_creep_time", "firm_hold_rotation", "still_time")
 
 
 @dataclass(frozen=True)
@@ -69,10 +69,12 @@ class ShakeConfig:
         max_grip_acceleration: with ``grip_force`` set, the cap of ``grip_force / mass`` (m/s^2): an object
             lighter than ``grip_force / max_grip_acceleration`` is squeezed with ``mass * max_grip_acceleration``.
             The contact's stiffness, and so the number of time steps, grows with the grip per kilogram; the cap
-            bounds that work. It is not free of effect: on the calibration set's knives (0.7-3.3 g) a cap of
-            300 instead of 1000 loses grasps FleX holds (fit-half accuracy 0.946 instead of 0.966 with a 2 N
-            grip, one run): a long light object held off its centre needs the pads' torsional friction, which
-            grows with the grip.
+            bounds that work. It is not free of effect. With a 2 N grip a cap of 300 instead of 1000 lost knife
+            grasps FleX holds (fit-half accuracy 0.946 instead of 0.966, one run, an older model). With today's
+            1 N the cap of 300 (default since the seventeenth session; 1000 before) scores the calibration set's
+            knives (0.7-3.3 g) a little better on both halves (fit 0.957 against 0.953, check 0.928 against
+            0.924, 300 grasps per file with the vote) at 1.2-1.3 times the speed (``docs/sim.md``, "A still grip
+            ends the closing, and a gentler grip on light objects").
         shake_amplitude: peak amplitude of the translation along the approach axis (m): the hand follows
             ``amplitude * sin(2 pi f s) * sin^2(pi s / shake_time)``, so it starts and ends each phase at
             rest (no jolt, whatever the frequency). Default 3.2 mm at 2 Hz since the twelfth session (the
@@ -133,6 +135,14 @@ class ShakeConfig:
             holds end the vote"). None: every grasp gets the full vote. Default 0.1 since the seventeenth
             session (None before).
         firm_hold_translation: the firm hold's bound on the object's linear motion during the shake (m).
+        still_time: closing ends once the grip has been still this long (s): both fingers stopped and the
+            object moving slower than ``still_speed`` (m/s) and turning slower than ``still_rate`` (rad/s),
+            the hand then waits out ``settle_time`` and shakes. The rest of the closing, where nothing would
+            move, is not simulated: speed, in effect, rather than physics (1 of 6,000 labels changed on the
+            check half). None: closing lasts its full time (the default until the seventeenth session).
+            FleX's scene also ends its closing early, once the fingers' contact impulse passes a threshold.
+        still_speed: the still grip's bound on the object's speed (m/s).
+        still_rate: the still grip's bound on the object's angular speed (rad/s).
         trial_position_sigma: standard deviation of the perturbation's translation per axis (m).
         trial_rotation_sigma: standard deviation of the perturbation's rotation vector per axis (rad).
         cloud_points: surface points sampled on the object (area-weighted).
@@ -230,7 +240,7 @@ class ShakeConfig:
     close_speed: float = 0.03
     grip_acceleration: float = 30.0
     grip_force: float | None = 1.0
-    max_grip_acceleration: float = 1000.0
+    max_grip_acceleration: float = 300.0
     shake_amplitude: float = 0.0032
     shake_frequency: float = 2.0
     rotation_amplitude: float = 0.031
@@ -272,6 +282,9 @@ class ShakeConfig:
     friction_creep_time: float | None = 0.04
     friction_creep_power: float = 0.4
     friction_scale: float = 0.75
+    still_time: float | None = 0.02
+    still_speed: float = 0.001
+    still_rate: float = 0.02
     rolling_friction: float | None = None
     torsional_friction: float | None = None
 
