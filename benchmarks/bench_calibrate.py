@@ -70,8 +70,7 @@ def grasp_files(sources: list[str | Path]) -> list[Path]:
 #: fields that have no effect while another is at its value before it existed (``sim.config.ADDED_FIELDS``): left out
 #: of the cache's key then (the tilt keyed as before it existed)
 _DEPENDENT_FIELDS = {"object_normal_max_tilt": "contact_normal", "hand_inertia": "hand_mass", "hand_drive_frequency": "hand_mass",
-                     "hand_drive_damping": "hand_mass", "firm_hold_translation": "firm_hold_rotation",
-                     "still_speed": "still_time", "still_rate": "still_time"}
+                     "hand_drive_damping": "hand_mass", "firm_hold_translation": "firm_hold_rotation"}
 
 
 def _cache_fields(config: ShakeConfig) -> dict:

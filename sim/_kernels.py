@@ -170,9 +170,7 @@ class Schedule:
     index until which the finger drives push (the end of closing, or of the run for motors that keep
     squeezing), the step indices where closing, settling, the linear shake, the rotation and the run (after
     the hold, ``ShakeConfig.hold_time``) end, and the shake's amplitude (m),
-    frequency (Hz) and rotation amplitude (rad); closing ends early once both fingers have stopped and the
-    object has moved slower than ``still_speed`` (m/s) and turned slower than ``still_rate`` (rad/s) for
-    ``still_steps`` steps in a row (0: never); per environment (E,), the translation's direction (a unit vector,
+    frequency (Hz) and rotation amplitude (rad); per environment (E,), the translation's direction (a unit vector,
     gripper frame), and the acceleration of gravity from the end of closing (m/s^2, gripper frame)."""
 
     force_threshold: float
@@ -187,9 +185,6 @@ class Schedule:
     amp: float
     freq: float
     rot_amp: float
-    still_steps: int
-    still_speed: float
-    still_rate: float
     shake_axis: wp.array(dtype=wp.vec3)
     gravity: wp.array(dtype=wp.vec3)
 
@@ -211,8 +206,8 @@ class Cloud:
 @wp.struct
 class State:
     """Per environment (E,): the object's pose, velocity and angular velocity, the two finger positions
-    and forces, the step index, friction anchors and near-point lists (E, P), the scan state, a dynamic
-    hand's pose, its origin's velocity and its angular velocity, and the steps the grip has been still."""
+    and forces, the step index, friction anchors and near-point lists (E, P), the scan state, and a dynamic
+    hand's pose, its origin's velocity and its angular velocity."""
 
     x: wp.array(dtype=wp.vec3)
     q: wp.array(dtype=wp.quat)
@@ -231,7 +226,6 @@ class State:
     hand_q: wp.array(dtype=wp.quat)
     hand_u: wp.array(dtype=wp.vec3)
     hand_w: wp.array(dtype=wp.vec3)
-    still: wp.array(dtype=int)
 
 
 @wp.struct
@@ -533,22 +527,6 @@ def drive_hand(hand: Hand, hx: wp.vec3, hq: wp.quat, hu: wp.vec3, hw: wp.vec3, t
     return hx, hq, hu, hw
 
 
-@wp.func
-def closing_jump(schedule: Schedule, state: State, e: int, k: int, ds: wp.vec2, ve: wp.vec3, we: wp.vec3):
-    """The next step's index: ``k + 1``, or the last closing step's once the grip has been still for
-    ``schedule.still_steps`` steps (both fingers stopped, the object slower than the bounds), so the rest of
-    the closing, where nothing would move, is not simulated."""
-    nxt = k + 1
-    if schedule.still_steps > 0 and nxt < schedule.n_close - 1:
-        c = int(0)
-        if ds[0] == 0.0 and ds[1] == 0.0 and wp.length(ve) < schedule.still_speed and wp.length(we) < schedule.still_rate:
-            c = state.still[e] + 1
-        state.still[e] = c
-        if c >= schedule.still_steps:
-            nxt = schedule.n_close - 1
-    return nxt
-
-
 @wp.kernel
 def step(hand: Hand, body: Body, contact: Contact, schedule: Schedule, cloud: Cloud, state: State, records: Records):
     """One time step of every environment (one thread each): the hand's pose, the finger drive, the contact
@@ -614,4 +592,4 @@ def step(hand: Hand, body: Body, contact: Contact, schedule: Schedule, cloud: Cl
         else:
             records.pose_closed_x[e] = xe
             records.pose_closed_q[e] = qe
-    state.step_index[e] = closing_jump(schedule, state, e, k, ds, ve, we)
+    state.step_index[e] = k + 1

@@ -14,7 +14,7 @@ __all__ = ["ADDED_FIELDS", "ShakeConfig"]
 ADDED_FIELDS = {"rotation_pivot": None, "shake_axis": "approach", "gravity": 0.0, "torsion_length": None, "contact_normal": "hand",
                 "hand_mass": None, "friction_creep_time": None, "friction_creep_power": 0.0,
                 "friction_scale": 1.0, "rolling_friction": None, "torsional_friction": None, "hold_time": 0.0,
-                "trial_variation": "pose", "firm_hold_rotation": None, "still_time": None}
+                "trial_variation": "pose", "firm_hold_rotation": None}
 
 
 #: fields checked otherwise than "> 0" in ``ShakeConfig.__post_init__``: not numbers, or any sign
@@ -25,7 +25,7 @@ _NON_NEGATIVE = {"gravity": " (m/s^2)", "hold_time": " (s)", "friction_creep_pow
 #: lengths that may be off (None), else finite and >= 0 (m)
 _OPTIONAL_LENGTHS = ("torsion_length", "rolling_friction", "torsional_friction")
 #: fields that may be off (None), else > 0
-_OPTIONAL = ("grip_force", "contact_friction", "hand_mass", "friction_creep_time", "firm_hold_rotation", "still_time")
+_OPTIONAL = ("grip_force", "contact_friction", "hand_mass", "friction_creep_time", "firm_hold_rotation")
 
 
 @dataclass(frozen=True)
@@ -73,8 +73,8 @@ class ShakeConfig:
             grasps FleX holds (fit-half accuracy 0.946 instead of 0.966, one run, an older model). With today's
             1 N the cap of 300 (default since the seventeenth session; 1000 before) scores the calibration set's
             knives (0.7-3.3 g) a little better on both halves (fit 0.957 against 0.953, check 0.928 against
-            0.924, 300 grasps per file with the vote) at 1.2-1.3 times the speed (``docs/sim.md``, "A still grip
-            ends the closing, and a gentler grip on light objects").
+            0.924, 300 grasps per file with the vote) at 1.04-1.32 times the speed (``docs/sim.md``, "A gentler grip
+            on light objects").
         shake_amplitude: peak amplitude of the translation along the approach axis (m): the hand follows
             ``amplitude * sin(2 pi f s) * sin^2(pi s / shake_time)``, so it starts and ends each phase at
             rest (no jolt, whatever the frequency). Default 3.2 mm at 2 Hz since the twelfth session (the
@@ -135,14 +135,6 @@ class ShakeConfig:
             holds end the vote"). None: every grasp gets the full vote. Default 0.1 since the seventeenth
             session (None before).
         firm_hold_translation: the firm hold's bound on the object's linear motion during the shake (m).
-        still_time: closing ends once the grip has been still this long (s): both fingers stopped and the
-            object moving slower than ``still_speed`` (m/s) and turning slower than ``still_rate`` (rad/s),
-            the hand then waits out ``settle_time`` and shakes. The rest of the closing, where nothing would
-            move, is not simulated: speed, in effect, rather than physics (1 of 6,000 labels changed on the
-            check half). None: closing lasts its full time (the default until the seventeenth session).
-            FleX's scene also ends its closing early, once the fingers' contact impulse passes a threshold.
-        still_speed: the still grip's bound on the object's speed (m/s).
-        still_rate: the still grip's bound on the object's angular speed (rad/s).
         trial_position_sigma: standard deviation of the perturbation's translation per axis (m).
         trial_rotation_sigma: standard deviation of the perturbation's rotation vector per axis (rad).
         cloud_points: surface points sampled on the object (area-weighted).
@@ -282,9 +274,6 @@ class ShakeConfig:
     friction_creep_time: float | None = 0.04
     friction_creep_power: float = 0.4
     friction_scale: float = 0.75
-    still_time: float | None = 0.02
-    still_speed: float = 0.001
-    still_rate: float = 0.02
     rolling_friction: float | None = None
     torsional_friction: float | None = None
 

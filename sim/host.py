@@ -172,8 +172,6 @@ def _schedule(config: ShakeConfig, gripper: Gripper, grip: float, dt: float):
     schedule.n_squeeze = n_end if config.squeeze == "motor" else n_close
     schedule.amp, schedule.freq = float(config.shake_amplitude), float(config.shake_frequency)
     schedule.rot_amp = float(config.rotation_amplitude)
-    schedule.still_steps = 0 if config.still_time is None else max(1, int(round(config.still_time / dt)))
-    schedule.still_speed, schedule.still_rate = float(config.still_speed), float(config.still_rate)
     return schedule
 
 
@@ -246,7 +244,7 @@ def _build(obj: _Object, T_object_gripper: np.ndarray, config: ShakeConfig, grip
         "scan_x": (n, wp.vec3), "scan_q": (np.tile(np.float32([0, 0, 0, 1]), (n, 1)), wp.quat),
         "scan_s": (n, wp.vec2),
         "hand_x": (n, wp.vec3), "hand_q": (np.tile(np.float32([0, 0, 0, 1]), (n, 1)), wp.quat),
-        "hand_u": (n, wp.vec3), "hand_w": (n, wp.vec3), "still": (n, int),
+        "hand_u": (n, wp.vec3), "hand_w": (n, wp.vec3),
     }
     st = {k: wp.array(a, dtype=d) if isinstance(a, np.ndarray) else wp.zeros(a, dtype=d) for k, (a, d) in initial.items()}
     grip, k_point, c_point, dt = config.contact(obj.mass)
@@ -266,7 +264,7 @@ def _build(obj: _Object, T_object_gripper: np.ndarray, config: ShakeConfig, grip
     cloud.env_share = wp.array((area_per_point / config.contact_area).astype(np.float32), dtype=float)
     cloud.body_radius = radius
     state = _kernels.State()
-    for k in ("x", "q", "v", "w", "fingers", "finger_force", "step_index", "anchors", "near", "near_count", "scan_x", "scan_q", "scan_s", "hand_x", "hand_q", "hand_u", "hand_w", "still"):
+    for k in ("x", "q", "v", "w", "fingers", "finger_force", "step_index", "anchors", "near", "near_count", "scan_x", "scan_q", "scan_s", "hand_x", "hand_q", "hand_u", "hand_w"):
         setattr(state, k, st[k])
     records = _kernels.Records()
     records.pose_closed_x, records.pose_closed_q, records.touches = st["closed_x"], st["closed_q"], st["touches"]

@@ -352,32 +352,6 @@ def test_a_vote_over_surface_samplings_is_the_runs_with_each_seed(mug_asset):
         ShakeConfig(trial_variation="mesh")
 
 
-def test_a_still_grip_ends_the_closing_early():
-    """Closing ends once both fingers have stopped on a still object (``still_time``): a centred grasp on the
-    cube jumps to the last closing step while one beside it still closes on air; the outcomes are those of the
-    full closing."""
-    import warp as wp
-
-    from sim import _kernels, host
-
-    T = np.stack([_grasp(0.0), _grasp(0.0, x_offset=0.2)])  # across the cube, and nothing between the fingers
-    cfg = dataclasses.replace(CFG, still_time=0.02)
-    with wp.ScopedDevice("cpu"):
-        batch = host._build(host._Object.of(Body(CUBE)), T, cfg, panda())
-        n_close = batch.args[3].n_close
-        steps = int(0.7 * n_close)  # the cube is gripped and still by then; the empty grasp's fingers still close
-        for _ in range(steps):
-            wp.launch(_kernels.step, dim=len(T), inputs=batch.args)
-        k = batch.arrays["step_index"].numpy()
-    assert k[0] >= n_close - 1 > steps and k[1] == steps
-    early = shake(Body(CUBE), T, config=cfg)
-    full = shake(Body(CUBE), T, config=dataclasses.replace(cfg, still_time=None))
-    np.testing.assert_array_equal(early["object_in_gripper"], full["object_in_gripper"])
-    assert early["object_in_gripper"].tolist() == [1, 0]
-    for key in ("object_motion_during_closing_linear", "object_motion_during_shaking_linear"):
-        np.testing.assert_allclose(early[key], full[key], atol=1e-4, err_msg=key)
-
-
 def test_a_call_under_one_batch_is_shared_by_the_workers_of_a_kept_pool(mug_asset):
     """On CPU, grasps fewer than one batch are still split over the workers (at least 64 each), in a process
     pool kept for the next call, with the outcomes of one process."""
