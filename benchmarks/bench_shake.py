@@ -99,6 +99,14 @@ def report(path, mesh_root, args) -> tuple[np.ndarray, np.ndarray]:
         one = shake(obj, T, config=dataclasses.replace(config, trials=1), device=args.device, workers=args.workers)
         t_one = time.perf_counter() - t0
         print(f"one run per grasp: {agreement(one['object_in_gripper'], ref.astype(int)).summary()}; {len(T) / t_one:.1f} grasps/s")
+        if config.trial_variation == "cloud" and config.firm_hold_rotation is not None:
+            # the same vote without the firm holds' early decision: every grasp gets its second run
+            t0 = time.perf_counter()
+            full = shake(obj, T, config=dataclasses.replace(config, firm_hold_rotation=None), device=args.device, workers=args.workers)
+            t_full = time.perf_counter() - t0
+            same = (full["object_in_gripper"] == q["object_in_gripper"]).mean()
+            print(f"the full vote (no firm holds): {agreement(full['object_in_gripper'], ref.astype(int)).summary()}; "
+                  f"{len(T) / t_full:.1f} grasps/s, the firm holds {t_full / dt:.2f}x faster; labels the same on {same:.3f}")
     if args.reference:
         # the same kernels scanning every point at every step (no skipping of far points), on a subset
         m = min(args.reference, len(T))
