@@ -225,7 +225,7 @@ def _parser() -> argparse.ArgumentParser:
     lg.add_argument("--chunk", type=_positive(int),
                     help="grasps labelled between two saves (default 512 on CPU, 4096 on CUDA: one GPU batch fills more of the device)")
     lg.add_argument("--trials", type=_positive(int),
-                    help="runs per grasp, each on its own sampling of the object's surface (default 3; 1: a single run, 1.4-2x "
+                    help="runs per grasp, each on its own sampling of the object's surface (default 3; 1: a single run, 1.3-2x "
                     "faster); object_in_gripper = held in at least 66%% of them (2 of 3; the third run only where the first "
                     "two disagree; a first run that held firmly decides alone), success_fraction = the fraction of its runs held")
     lg.add_argument("--mesh-root", metavar="DIR", help="root that object/file is relative to")
