@@ -497,7 +497,7 @@ def _perturbation(T: np.ndarray, config: ShakeConfig, trial: int) -> np.ndarray:
     return out
 
 
-#: the fewest grasps worth a CPU process of their own: a worker's first task costs it about a second to start
+#: the fewest grasps worth a CPU process of their own (a worker first imports Warp and loads the kernels)
 _MIN_PART = 64
 #: CPU process pools by size, kept across calls (a vote's runs and a file's chunks reuse the started workers)
 _POOLS: dict[int, ProcessPoolExecutor] = {}
