@@ -245,7 +245,7 @@ class ShakeConfig:
     finger_margin: float = 0.0
     finger_edge_radius: float = 0.002
     touch_distance: float = 0.001
-    skip_distance: float = 0.005
+    skip_distance: float = 0.003
     trials: int = 3
     success_threshold: float = 0.66
     trial_variation: Literal["pose", "cloud"] = "cloud"
