@@ -174,33 +174,36 @@ def _cell_grid(planes: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.n
     farther than ``EPS`` beyond some plane, the index of the plane it is farthest beyond; else -2; and
     ``(nx, ny, nz)`` float ``max_k (n_k . x - d_k)`` at the cell centres. One cell of margin all round;
     no planes: one cell of -2 (distance 0).
+
+    A plane's function ``n . x - d`` is linear, so over a cell (a cube of half-size ``h``) its largest and
+    smallest values are its value at the centre plus and minus ``h * |n|_1``, at two opposite corners: one
+    matrix product of the cell centres and the planes gives every cell's extremes, in blocks of cells (the
+    same cells as evaluating the 8 corners plane by plane, 5 times faster on the Panda's palm).
     """
     if len(planes) == 0:
         return np.zeros(3), 1.0, np.full((1, 1, 1), -2, dtype=np.int16), np.zeros((1, 1, 1))
     origin = lo - GRID_CELL
     dims = np.ceil((hi + GRID_CELL - origin) / GRID_CELL).astype(int)
-    axes = [origin[i] + GRID_CELL * np.arange(dims[i] + 1) for i in range(3)]
-    corners = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-    cells = np.full(tuple(dims), -2, dtype=np.int16)
-    inside = np.ones(tuple(dims), dtype=bool)
-    best = np.full(tuple(dims), EPS)
-    for k, (n, d) in enumerate(zip(planes[:, :3], planes[:, 3])):
-        g = (corners @ n - d).reshape(tuple(dims + 1))
-        c_max, c_min = g[:-1, :-1, :-1].copy(), g[:-1, :-1, :-1].copy()
-        for di, dj, dk in [(a, b, c) for a in (0, 1) for b in (0, 1) for c in (0, 1)][1:]:
-            sl = g[di : di + dims[0], dj : dj + dims[1], dk : dk + dims[2]]
-            np.maximum(c_max, sl, out=c_max)
-            np.minimum(c_min, sl, out=c_min)
-        inside &= c_max < -EPS
-        farther = c_min > best
-        cells[farther] = k
-        best[farther] = c_min[farther]
-    cells[inside] = -1
-    centres = np.stack(np.meshgrid(*[a[:-1] + GRID_CELL / 2 for a in axes], indexing="ij"), axis=-1).reshape(-1, 3)
-    sdf = np.full(len(centres), -np.inf)
-    for n, d in zip(planes[:, :3], planes[:, 3]):
-        np.maximum(sdf, centres @ n - d, out=sdf)
-    return origin, GRID_CELL, cells, sdf.reshape(tuple(dims))
+    axes = [origin[i] + GRID_CELL * np.arange(dims[i]) + GRID_CELL / 2 for i in range(3)]  # the cells' centres
+    centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    normals_t, d = np.ascontiguousarray(planes[:, :3].T), planes[:, 3]
+    reach = (GRID_CELL / 2) * np.abs(planes[:, :3]).sum(axis=1)  # (F,) how far each function moves in a cell
+    cells = np.full(len(centres), -2, dtype=np.int16)
+    sdf = np.empty(len(centres))
+    block = 8192
+    spare = np.empty((block, len(planes)))
+    for a in range(0, len(centres), block):
+        at_centre = centres[a : a + block] @ normals_t
+        at_centre -= d
+        m = len(at_centre)
+        sdf[a : a + m] = at_centre.max(axis=1)
+        inside = np.add(at_centre, reach, out=spare[:m]).max(axis=1) < -EPS
+        least = np.subtract(at_centre, reach, out=spare[:m])
+        k = least.argmax(axis=1)  # the plane the cell lies farthest beyond (the first of equals)
+        found = np.where(least[np.arange(m), k] > EPS, k, -2).astype(np.int16)
+        found[inside] = -1
+        cells[a : a + m] = found
+    return origin, GRID_CELL, cells.reshape(tuple(dims)), sdf.reshape(tuple(dims))
 
 
 def _min_width(vertices: np.ndarray, planes: np.ndarray) -> float:

@@ -262,3 +262,28 @@ def test_a_body_wholly_inside_the_hand_touches_nothing_but_a_thick_one_does():
     np.testing.assert_array_equal(got, ref)
     assert got[0].tolist() == [False, False] and got[1].tolist() == [False, True]
     assert collider.collide(panda("boxes"), T)[0, 0]  # solid boxes: the small ball is in the box
+
+
+def test_a_convex_pieces_grid_is_what_its_cells_corners_say():
+    """The inside/outside grid of a convex hand piece (one matrix product over the cells' centres) agrees, cell
+    by cell, with evaluating every plane at the cell's 8 corners: -1 where all corners lie deeper than EPS
+    inside, else the plane the corners lie farthest beyond (by more than EPS), else -2."""
+    from labels.collide import EPS, _cell_grid, _face_planes
+
+    rng = np.random.default_rng(4)
+    piece = trimesh.convex.convex_hull(rng.normal(size=(40, 3)) * [0.02, 0.01, 0.015])  # a tilted-faced body
+    planes = _face_planes(piece)
+    lo, hi = piece.bounds
+    origin, cell, grid, sdf = _cell_grid(planes, lo, hi)
+    idx = np.stack(np.meshgrid(*[np.arange(n) for n in grid.shape], indexing="ij"), axis=-1).reshape(-1, 3)
+    corners = origin + cell * (idx[:, None, :] + np.array([[a, b, c] for a in (0, 1) for b in (0, 1) for c in (0, 1)]))
+    values = corners @ planes[:, :3].T - planes[:, 3]  # (cells, 8, planes)
+    want = np.full(len(idx), -2)
+    least = values.min(axis=1)
+    beyond = least.max(axis=1) > EPS
+    want[beyond] = least.argmax(axis=1)[beyond]
+    want[(values.max(axis=1) < -EPS).all(axis=1)] = -1
+    assert (want == -1).sum() > 100 and (want >= 0).sum() > 100 and (want == -2).sum() > 100  # all three kinds
+    np.testing.assert_array_equal(grid.reshape(-1), want)
+    centres = origin + cell * (idx + 0.5)
+    np.testing.assert_allclose(sdf.reshape(-1), (centres @ planes[:, :3].T - planes[:, 3]).max(axis=1), atol=1e-12)
