@@ -190,7 +190,7 @@ def _cell_grid(planes: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.n
     reach = (GRID_CELL / 2) * np.abs(planes[:, :3]).sum(axis=1)  # (F,) how far each function moves in a cell
     cells = np.full(len(centres), -2, dtype=np.int16)
     sdf = np.empty(len(centres))
-    block = 8192
+    block = max(64, min(8192, 2**22 // len(planes)))  # cells per block: at most about 32 MB per array
     spare = np.empty((block, len(planes)))
     for a in range(0, len(centres), block):
         at_centre = centres[a : a + block] @ normals_t
