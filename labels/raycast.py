@@ -27,9 +27,17 @@ class RayCaster:
 
     Args:
         meshes: the meshes; geometry id k is ``meshes[k]``.
+        frames: optionally, per mesh, the same mesh in its own frame and its ``(4, 4)`` pose in the common
+            frame. Distances are then measured against the own-frame meshes, whose FCL BVHs are built once per
+            mesh content and shared (a scene's objects are placed copies of assets that other scenes place too).
     """
 
-    def __init__(self, meshes: trimesh.Trimesh | Sequence[trimesh.Trimesh]) -> None:
+    def __init__(
+        self,
+        meshes: trimesh.Trimesh | Sequence[trimesh.Trimesh],
+        *,
+        frames: Sequence[tuple[trimesh.Trimesh, np.ndarray]] | None = None,
+    ) -> None:
         try:
             from embreex import rtcore_scene
             from embreex.mesh_construction import TriangleMesh
@@ -43,6 +51,9 @@ class RayCaster:
             f = np.ascontiguousarray(m.faces, dtype=np.int32)
             TriangleMesh(self.scene, v, f)
             self._normals.append(np.asarray(m.face_normals, dtype=np.float64).reshape(-1, 3))
+        if frames is not None and len(frames) != len(self.meshes):
+            raise ValueError(f"RayCaster: {len(frames)} frames for {len(self.meshes)} meshes")
+        self._frames = None if frames is None else [(m, np.asarray(T, dtype=np.float64)) for m, T in frames]
         self._fcl: list | None = None
         self._contains = None
 
@@ -92,7 +103,10 @@ class RayCaster:
 
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         if self._fcl is None:
-            self._fcl = [fcl.CollisionObject(shared_bvh(m), fcl.Transform()) for m in self.meshes if len(m.faces)]
+            if self._frames is None:
+                self._fcl = [fcl.CollisionObject(shared_bvh(m), fcl.Transform()) for m in self.meshes if len(m.faces)]
+            else:
+                self._fcl = [fcl.CollisionObject(shared_bvh(m), fcl.Transform(T[:3, :3], T[:3, 3])) for m, T in self._frames if len(m.faces)]
         out = np.full(len(pts), np.inf)
         request = fcl.DistanceRequest()
         point = fcl.Sphere(_POINT_RADIUS)

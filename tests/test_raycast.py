@@ -1,6 +1,7 @@
 """The ray caster (Embree through embreex) against trimesh's float64 ray-triangle test and exact geometry."""
 
 import numpy as np
+import pytest
 import trimesh
 from trimesh.ray.ray_triangle import RayMeshIntersector
 
@@ -59,3 +60,32 @@ def test_geometry_ids_inside_and_distance_on_two_boxes():
 
     exact = np.minimum(box_distance(np.abs(out)), box_distance(np.abs(out - [0.3, 0, 0])))
     assert np.allclose(rc.distance(out), exact, atol=1e-7)
+
+
+def test_distances_from_meshes_given_in_their_own_frames(mug_asset):
+    """With ``frames`` (each mesh in its own frame and its pose), distances are those to the placed meshes, and
+    the own-frame mesh's BVH is the one shared across casters (built once per mesh content)."""
+    from scipy.spatial.transform import Rotation
+
+    from labels.collide import _BVHS
+
+    mesh = mug_asset.mesh
+    poses = []
+    for k, (angle, shift) in enumerate([(0.4, [0.3, 0.0, 0.1]), (2.1, [-0.2, 0.25, 0.0])]):
+        T = np.eye(4)
+        T[:3, :3] = Rotation.from_rotvec(angle * np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])).as_matrix()
+        T[:3, 3] = shift
+        poses.append(T)
+    placed = [mesh.copy().apply_transform(T) for T in poses]
+    p = np.random.default_rng(2).uniform([-0.4, -0.2, -0.2], [0.5, 0.45, 0.3], size=(40, 3))
+    d_framed = RayCaster(placed, frames=[(mesh, T) for T in poses]).distance(p)
+
+    def key(m):
+        return (hash(m), len(m.vertices), len(m.faces))
+
+    assert key(mesh) in _BVHS and not any(key(m) in _BVHS for m in placed)  # the asset's BVH, none of the copies'
+    d_world = RayCaster(placed).distance(p)
+    assert d_world.min() < 0.05 < d_world.max()  # some points near a mug, some far
+    np.testing.assert_allclose(d_framed, d_world, atol=1e-9)
+    with pytest.raises(ValueError, match="2 frames for 1 meshes"):
+        RayCaster(placed[:1], frames=[(mesh, T) for T in poses])

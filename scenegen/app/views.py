@@ -34,7 +34,8 @@ def render_items(scene: Scene):
 def _free_space(scene: Scene, clearance: float) -> Callable[[np.ndarray], np.ndarray]:
     from labels.raycast import RayCaster
 
-    caster = RayCaster([o.mesh_world for o in scene.objects])
+    # distances against each asset's own mesh at its pose: its FCL BVH is built once, not once per scene
+    caster = RayCaster([o.mesh_world for o in scene.objects], frames=[(o.asset.mesh, o.T_world_object) for o in scene.objects])
 
     def is_free(points: np.ndarray) -> np.ndarray:
         return ~caster.inside(points) & (caster.distance(points) > clearance)
