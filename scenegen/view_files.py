@@ -58,10 +58,8 @@ def _png_bytes(image: np.ndarray) -> bytes:
     buf = io.BytesIO()
     # zlib level 1, as the .npz: the same pixels, encoded about twice as fast, in files about 1.6 times larger
     # (12 KB against 7 KB for a demo view's; its .npz is about 0.5 MB)
-    if image.dtype == np.uint16:
-        Image.fromarray(image).save(buf, format="PNG", compress_level=1)
-    else:
-        Image.fromarray(image.astype(np.uint8)).save(buf, format="PNG", compress_level=1)
+    pixels = image if image.dtype == np.uint16 else image.astype(np.uint8)
+    Image.fromarray(pixels).save(buf, format="PNG", compress_level=1)
     return buf.getvalue()
 
 
