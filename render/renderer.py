@@ -219,34 +219,20 @@ class Renderer:
     Use as a context manager, or call :meth:`close`, to release the GL resources.
     """
 
+    #: at most this many meshes stay uploaded between :meth:`set_items` calls (those of the current items
+    #: always do); beyond it the ones not drawn now are released
+    KEEP_MESHES = 64
+
     def __init__(self, items, *, width: int = 640, height: int = 480) -> None:
-        if hasattr(items, "objects"):  # a scene-like record: objects with .asset.mesh and .T_world_object
-            items = [RenderItem(o.asset.mesh, o.T_world_object, k + 1) for k, o in enumerate(items.objects)]
-        items = list(items)
-        if not items:
-            raise ValueError("nothing to render: the scene is empty")
-        ids = [int(it.instance_id) for it in items]
-        if min(ids) < 1 or len(set(ids)) != len(ids) or max(ids) >= 2**24:
-            raise ValueError(f"instance ids must be unique and in [1, 2^24), got {ids}")
+        items = self._check_items(items)
         pyrender, egl = _pyrender()
         self._pyrender = pyrender
-        self.items = items
-        scene = pyrender.Scene(bg_color=[0, 0, 0, 0], ambient_light=[0.35, 0.35, 0.35])
-        seg = {}
-        colors = encode_ids(ids)
-        for it, c in zip(items, colors):
-            pm = pyrender.Mesh.from_trimesh(
-                it.mesh,
-                smooth=False,
-                material=pyrender.MetallicRoughnessMaterial(baseColorFactor=[*it.color, 1.0], metallicFactor=0.0),
-            )
-            pm._bounds = np.asarray(it.mesh.bounds, dtype=np.float64)  # skips pyrender's np.infty path (numpy 2)
-            node = scene.add(pm, pose=np.asarray(it.T_world_object, dtype=np.float64))
-            seg[node] = c
-        self._light = scene.add(pyrender.DirectionalLight(color=np.ones(3), intensity=3.0), pose=np.eye(4))
-        self._cam_node = scene.add(pyrender.IntrinsicsCamera(1, 1, 1, 1, 0.05, 10.0), pose=np.eye(4))
-        self._scene = scene
-        self._seg = seg
+        self._scene = pyrender.Scene(bg_color=[0, 0, 0, 0], ambient_light=[0.35, 0.35, 0.35])
+        self._light = self._scene.add(pyrender.DirectionalLight(color=np.ones(3), intensity=3.0), pose=np.eye(4))
+        self._cam_node = self._scene.add(pyrender.IntrinsicsCamera(1, 1, 1, 1, 0.05, 10.0), pose=np.eye(4))
+        #: one mesh node per (mesh, colour) drawn so far: (the trimesh, kept so that its id is not reused; node)
+        self._nodes: dict[tuple[int, tuple[float, ...]], tuple[trimesh.Trimesh, object]] = {}
+        self._place(items)
         self._renderer = None
         #: whether this renderer asked for Mesa's GL thread (:data:`GLTHREAD_ENV`)
         self.gl_thread = os.environ.get(GLTHREAD_ENV, "true").lower() not in ("false", "0", "no", "off")
@@ -257,6 +243,12 @@ class Renderer:
                 self._platform.init_context()
             self._platform.make_current()
             self._renderer = _single_sample_renderer_class(pyrender)(width, height)
+            self._gl = _DrawCalls()
+            from OpenGL import GL
+
+            n = GL.glGetIntegerv(GL.GL_NUM_EXTENSIONS)
+            self._pack_invert = any(GL.glGetStringi(GL.GL_EXTENSIONS, i) == b"GL_MESA_pack_invert" for i in range(n))
+            self._passes = 0  # passes drawn: render_many sees whether another call drew while it waited
             self._prepare_ids_pass()
         except Exception as e:
             platform = getattr(self, "_platform", None)
@@ -266,6 +258,70 @@ class Renderer:
                 f"cannot create an EGL context ({e.__class__.__name__}: {e}); "
                 "install the Debian packages libegl1 and libgl1-mesa-dri"
             ) from None
+
+    @staticmethod
+    def _check_items(items) -> list[RenderItem]:
+        if hasattr(items, "objects"):  # a scene-like record: objects with .asset.mesh and .T_world_object
+            items = [RenderItem(o.asset.mesh, o.T_world_object, k + 1) for k, o in enumerate(items.objects)]
+        items = list(items)
+        if not items:
+            raise ValueError("nothing to render: the scene is empty")
+        ids = [int(it.instance_id) for it in items]
+        if min(ids) < 1 or len(set(ids)) != len(ids) or max(ids) >= 2**24:
+            raise ValueError(f"instance ids must be unique and in [1, 2^24), got {ids}")
+        return items
+
+    def set_items(self, items) -> None:
+        """Render ``items`` from now on (the same arguments as the constructor's), in this renderer's context.
+
+        The context, its compiled programs and framebuffer stay, and so does every mesh uploaded before
+        (up to :data:`KEEP_MESHES`): a mesh object drawn again with the same colour is not uploaded again. The
+        observations are the same as a new renderer's of ``items``. A dataset worker renders every scene this way.
+
+        Raises:
+            ValueError: no items, or duplicate / non-positive ids. RenderError: the renderer is closed.
+        """
+        if self._renderer is None:
+            raise RenderError("the renderer is closed")
+        items = self._check_items(items)
+        self._place(items)
+        self._platform.make_current()
+        self._prepare_ids_pass()
+
+    def _place(self, items: list[RenderItem]) -> None:
+        """Show ``items`` in the pyrender scene: each at its pose in its node (made on first use), every other
+        node hidden; nodes beyond :data:`KEEP_MESHES` that are not shown are removed (pyrender then frees their
+        buffers)."""
+        pyrender, scene = self._pyrender, self._scene
+        shown = {}
+        colors = encode_ids([int(it.instance_id) for it in items])
+        for it, c in zip(items, colors):
+            key = (id(it.mesh), tuple(float(v) for v in it.color))
+            if key in shown:  # one node draws one instance: the same mesh and colour twice gets a second node
+                key = (*key, len(shown))
+            entry = self._nodes.get(key)
+            if entry is None:
+                pm = pyrender.Mesh.from_trimesh(
+                    it.mesh,
+                    smooth=False,
+                    material=pyrender.MetallicRoughnessMaterial(baseColorFactor=[*it.color, 1.0], metallicFactor=0.0),
+                )
+                pm._bounds = np.asarray(it.mesh.bounds, dtype=np.float64)  # skips pyrender's np.infty path (numpy 2)
+                entry = self._nodes[key] = (it.mesh, scene.add(pm, pose=np.asarray(it.T_world_object, dtype=np.float64)))
+            else:
+                scene.set_pose(entry[1], np.asarray(it.T_world_object, dtype=np.float64))
+            shown[key] = (entry[1], c)
+        for key, (_, node) in list(self._nodes.items()):
+            if key not in shown:
+                if len(self._nodes) > self.KEEP_MESHES:
+                    scene.remove_node(node)
+                    del self._nodes[key]
+                else:
+                    node.mesh.is_visible = False
+        for node, _ in shown.values():
+            node.mesh.is_visible = True
+        self.items = items
+        self._seg = {node: c for node, c in shown.values()}
 
     def __enter__(self) -> Renderer:
         return self
@@ -323,10 +379,7 @@ class Renderer:
                 prims.append((prim, prog, loc))
             pose = np.ascontiguousarray(np.asarray(self._scene.get_pose(node), dtype=np.float64).astype(np.float32))
             self._draws[node] = (prims, pose, np.ascontiguousarray((np.asarray(color) / 255.0).astype(np.float32)))
-        self._gl = _DrawCalls()
-        n = GL.glGetIntegerv(GL.GL_NUM_EXTENSIONS)
-        self._pack_invert = any(GL.glGetStringi(GL.GL_EXTENSIONS, i) == b"GL_MESA_pack_invert" for i in range(n))
-        self._passes = 0  # passes drawn: render_many sees whether another call drew while it waited
+        self._passes += 1  # the items changed: a view render_many has pending is drawn again
 
     def _draw_ids(self) -> None:
         """Issue the ids-and-depth pass for the current camera: pyrender's segmentation pass (its shader, GL

@@ -183,6 +183,35 @@ def test_same_seed_same_images(scene, renderer, tmp_path):
     np.testing.assert_allclose(png / 1000.0, v["depth"], atol=5e-4 + 1e-9)
 
 
+def test_one_renderer_across_scenes_writes_a_new_renderer_s_files(tmp_path, monkeypatch):
+    """A renderer whose items are set scene after scene (as a dataset worker's) writes the same view files,
+    colour images included, as a new renderer per scene: with meshes shown again, hidden, and released once
+    more are kept than KEEP_MESHES."""
+    objs = [demo_asset(n) for n in ("mug", "bowl", "bottle", "box", "cylinder")]
+    scenes = [make_scene(demo_table(), objs[: 2 + k % 4], rng=np.random.default_rng(k)) for k in range(5)]
+    monkeypatch.setattr(Renderer, "KEEP_MESHES", 3)
+    shared = Renderer(render_items(scenes[-1]))
+    try:
+        for k, sc in enumerate(scenes):
+            a = render_views(sc, tmp_path / f"a{k}", 2, rng=np.random.default_rng(k), rgb=True)
+            b = render_views(sc, tmp_path / f"b{k}", 2, rng=np.random.default_rng(k), rgb=True, renderer=shared)
+            names = sorted(q.name for q in (tmp_path / f"a{k}").iterdir())
+            assert names == sorted(q.name for q in (tmp_path / f"b{k}").iterdir()) and len(names) >= 6
+            for name in names:
+                assert (tmp_path / f"a{k}" / name).read_bytes() == (tmp_path / f"b{k}" / name).read_bytes(), (k, name)
+            assert len(a) == len(b) == 2
+            shown = [n for n, _ in shared._seg.items()]
+            assert len(shown) == len(sc.objects) and all(n.mesh.is_visible for n in shown)
+            hidden = [n for _, n in shared._nodes.values() if n not in shared._seg]
+            assert not any(n.mesh.is_visible for n in hidden) and len(shared._nodes) <= max(3, len(sc.objects))
+        with pytest.raises(ValueError, match="empty"):
+            shared.set_items([])
+    finally:
+        shared.close()
+    with pytest.raises(RenderError, match="closed"):
+        shared.set_items(render_items(scenes[0]))
+
+
 def test_cameras_are_free_and_look_at_the_table(scene):
     """Every camera centre is outside every object and keeps the clearance to every surface (checked with
     trimesh's own queries), above the table and looking down."""

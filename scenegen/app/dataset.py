@@ -46,6 +46,7 @@ log = logging.getLogger(__name__)
 
 _worker_cache: dict = {}  # per process: sampled grasps by (source, scale, num, seed)
 _asset_cache: dict = {}  # per process: loaded assets (stable poses and BVHs computed once)
+_worker_renderer: list = []  # per process: the one render.Renderer of its scenes' views (its GL context and meshes kept)
 
 
 @dataclass(frozen=True)
@@ -239,7 +240,12 @@ def _scene_task(job: SceneJob) -> dict:
     if spec.views:
         from scenegen.app.views import render_views
 
-        render_views(scene, tmp, spec.views, rng=streams["cameras"])
+        if not _worker_renderer:
+            from render import Renderer
+            from scenegen.app.views import render_items
+
+            _worker_renderer.append(Renderer(render_items(scene)))
+        render_views(scene, tmp, spec.views, rng=streams["cameras"], renderer=_worker_renderer[0])
     final = out / "scenes" / name
     if final.exists():
         shutil.rmtree(final)

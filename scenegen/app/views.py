@@ -80,12 +80,16 @@ def render_views(
     rgb: bool = False,
     clouds: bool = False,
     progress: Callable[[int], None] | None = None,
+    renderer=None,
     **camera_options,
 ) -> list[Path]:
     """Sample ``count`` cameras, render them with one renderer, write each view's files.
 
     Args:
         clouds: also write each view's world-frame cloud as ``view_NNN.ply`` (open3d).
+        renderer: a :class:`render.Renderer` to render with (its items are set to the scene's and it stays
+            open), so that a process rendering many scenes keeps one GL context and its uploaded meshes; the
+            files are the same as with a new renderer. None: a renderer for this call only.
 
     Returns:
         The written ``.npz`` paths.
@@ -97,11 +101,19 @@ def render_views(
     cameras = scene_cameras(scene, count, rng=rng, **camera_options)
     palette = mask_palette(len(scene.objects) + 1)
     paths = []
-    with Renderer(render_items(scene), width=cameras[0].width, height=cameras[0].height) as renderer:
+    own = None
+    if renderer is None:
+        renderer = own = Renderer(render_items(scene), width=cameras[0].width, height=cameras[0].height)
+    else:
+        renderer.set_items(render_items(scene))
+    try:
         for k, obs in enumerate(renderer.render_many(cameras, rgb=rgb)):
             paths.append(write_view(out_dir, k, obs, palette=palette))
             if clouds:
                 write_point_cloud(Path(out_dir) / f"view_{k:03d}.ply", obs.points_world)
             if progress:
                 progress(k + 1)
+    finally:
+        if own is not None:
+            own.close()
     return paths
