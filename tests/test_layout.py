@@ -5,7 +5,7 @@ is an edge. The packages' floors:
 
 - ``labels``, ``render``: import nothing of ours;
 - ``sim``: ``labels``;
-- ``scenegen``'s lower floor (records and files): ``labels`` and the lower floor;
+- ``scenegen``'s lower floor (records and files): ``labels``, ``render`` and the lower floor;
 - ``viewer``: ``labels`` and ``scenegen``'s lower floor (it reads records, computes no labels);
 - ``scenegen.app``, the application (its own folder, the top floor): anything;
 - the old paths of the application's modules (``scenegen.cli`` and the rest, forwarded for one release):
@@ -93,7 +93,7 @@ def test_the_import_rule():
         if m in FORWARDS:
             ok = lambda t: t == "scenegen._moved"  # noqa: E731
         elif pkg == "scenegen":
-            ok = (lambda t: True) if m in UPPER else (lambda t: t.split(".")[0] == "labels" or t in LOWER)
+            ok = (lambda t: True) if m in UPPER else (lambda t: t.split(".")[0] in ("labels", "render") or t in LOWER)
         else:
             ok = allowed[pkg]
         bad += [f"{m} -> {t}" for t in sorted(targets) if not ok(t)]

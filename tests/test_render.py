@@ -212,6 +212,42 @@ def test_one_renderer_across_scenes_writes_a_new_renderer_s_files(tmp_path, monk
         shared.set_items(render_items(scenes[0]))
 
 
+def test_view_files_hold_no_cloud_and_read_back_the_renderer_s(scene, renderer, tmp_path):
+    """A view file (format 2) stores no cloud; read_view back-projects the renderer's own points and ids, bit
+    for bit, from the stored depth, mask and camera. A version-1 file's stored cloud is read as stored, and
+    arrays that do not make a camera are a clear error naming the file."""
+    from scenegen.view_files import VIEW_FORMAT_VERSION, write_view
+    from scenegen.errors import ViewFileError
+
+    assert VIEW_FORMAT_VERSION == 2
+    cams = scene_cameras(scene, 3, rng=np.random.default_rng(5))
+    cams.append(Camera(fx=520.0, fy=480.0, cx=230.3, cy=170.8, width=500, height=300, T_world_camera=cams[0].T_world_camera))
+    for k, obs in enumerate(renderer.render_many(cams)):
+        path = write_view(tmp_path, k, obs)
+        with np.load(path) as z:
+            assert "points_world" not in z.files and "point_ids" not in z.files and z["format_version"].reshape(-1)[0] == 2
+        v = read_view(path)
+        assert v["points_world"].dtype == np.float32 and v["point_ids"].dtype == np.int32
+        assert len(obs.points_world) > 1000
+        np.testing.assert_array_equal(v["points_world"], obs.points_world)  # equal values, not close ones
+        np.testing.assert_array_equal(v["point_ids"], obs.point_ids)
+    old = tmp_path / "v1.npz"
+    stored = np.zeros((3, 3), dtype=np.float32) + 7
+    np.savez(old, format_version=np.array(1), depth=obs.depth, mask=obs.mask, K=obs.camera.K,
+             T_world_camera=obs.camera.T_world_camera, points_world=stored, point_ids=np.ones(3, dtype=np.int32))
+    np.testing.assert_array_equal(read_view(old)["points_world"], stored)
+    np.savez(old, format_version=np.array(1), depth=obs.depth, mask=obs.mask, K=obs.camera.K, T_world_camera=obs.camera.T_world_camera)
+    with pytest.raises(ViewFileError, match=r"v1.npz: missing arrays \['point_ids', 'points_world'\]"):
+        read_view(old)
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, format_version=np.array(2), depth=obs.depth, mask=obs.mask[:-1], K=obs.camera.K, T_world_camera=obs.camera.T_world_camera)
+    with pytest.raises(ViewFileError, match="bad.npz: inconsistent view arrays"):
+        read_view(bad)
+    np.savez(bad, format_version=np.array(2), depth=obs.depth, mask=obs.mask, K=np.zeros((3, 3)), T_world_camera=obs.camera.T_world_camera)
+    with pytest.raises(ViewFileError, match="bad.npz: not a valid camera"):
+        read_view(bad)
+
+
 def test_cameras_are_free_and_look_at_the_table(scene):
     """Every camera centre is outside every object and keeps the clearance to every surface (checked with
     trimesh's own queries), above the table and looking down."""
