@@ -105,14 +105,15 @@ def triangle_tree(mesh: trimesh.Trimesh, *, leaf_size: int = 8) -> tuple[np.ndar
 
 def _cached_triangle_tree(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`triangle_tree` (default leaf size), built once per machine and mesh content
-    (:func:`labels.diskcache.cached_arrays`, keyed by the vertices and faces)."""
+    (:func:`labels.diskcache.cached_arrays`, keyed by the vertices and faces), and read once per process
+    (its arrays are read-only)."""
     from labels.diskcache import cached_arrays
 
     def build() -> dict[str, np.ndarray]:
         bounds, first, count, order = triangle_tree(mesh)
         return {"bounds": bounds, "first": first, "count": count, "order": order}
 
-    t = cached_arrays("triangle_trees", 1, [mesh.vertices, mesh.faces], build)
+    t = cached_arrays("triangle_trees", 1, [mesh.vertices, mesh.faces], build, keep=True)  # read-only: shared
     return t["bounds"], t["first"], t["count"], t["order"]
 
 

@@ -5,6 +5,8 @@ machine instead of once per process: each is an ``.npz`` file named by the SHA-2
 and the bytes of its inputs, under the user's cache folder (``platformdirs.user_cache_dir("scenegen")``) or
 ``$SCENEGEN_CACHE_DIR``; ``SCENEGEN_CACHE_DIR=off`` turns the cache off. Files are written atomically; a
 damaged or unreadable file is rebuilt, and a cache folder that cannot be written only costs the rebuild.
+Entries asked for with ``keep=True`` are also kept in memory, read-only, once read (up to
+:data:`KEEP_BYTES` per process): a dataset worker reads each scene mesh's triangle tree once, not once per scene.
 """
 
 from __future__ import annotations
@@ -23,6 +25,10 @@ from labels.atomic import atomic_output
 __all__ = ["cache_dir", "cache_path", "cached_arrays", "content_digest", "read_arrays"]
 
 log = logging.getLogger(__name__)
+
+#: the most bytes of entries kept in memory per process (``keep=True``); the oldest go first beyond it
+KEEP_BYTES = 256 * 2**20
+_kept: dict[Path, dict[str, np.ndarray]] = {}  # by entry file, oldest first
 
 
 def cache_dir() -> Path | None:
@@ -64,7 +70,9 @@ def read_arrays(path: Path) -> dict[str, np.ndarray] | None:
         return None
 
 
-def cached_arrays(kind: str, version: int, inputs: list, build: Callable[[], dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+def cached_arrays(
+    kind: str, version: int, inputs: list, build: Callable[[], dict[str, np.ndarray]], *, keep: bool = False
+) -> dict[str, np.ndarray]:
     """The arrays ``build()`` returns for ``inputs``, from the cache when it holds them.
 
     Args:
@@ -72,16 +80,32 @@ def cached_arrays(kind: str, version: int, inputs: list, build: Callable[[], dic
         version: bump it when ``build`` changes what it returns for the same inputs.
         inputs: the arrays and numbers the result depends on (all of them).
         build: computes ``{name: array}``.
+        keep: also keep the entry in this process's memory once read or built (its arrays then read-only, shared
+            by every call for the same inputs), so that later calls neither read the file nor build it.
     """
     path = cache_path(kind, version, inputs)
+    if keep and path in _kept:
+        return _kept[path]
     found = read_arrays(path) if path is not None else None
-    if found is not None:
-        return found
-    out = build()  # none yet, or an unreadable one (replaced below)
-    if path is not None:
-        try:
-            with atomic_output(path) as tmp:
-                np.savez(tmp, **out)
-        except OSError as e:
-            log.debug("cannot write the cache file %s (%s)", path, e)
-    return out
+    if found is None:
+        found = build()  # none yet, or an unreadable one (replaced below)
+        if path is not None:
+            try:
+                with atomic_output(path) as tmp:
+                    np.savez(tmp, **found)
+            except OSError as e:
+                log.debug("cannot write the cache file %s (%s)", path, e)
+    if keep and path is not None:
+        _keep(path, found)
+    return found
+
+
+def _keep(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    for a in arrays.values():
+        if isinstance(a, np.ndarray):
+            a.flags.writeable = False
+    _kept[path] = arrays
+    total = sum(a.nbytes for entry in _kept.values() for a in entry.values() if isinstance(a, np.ndarray))
+    while total > KEEP_BYTES and len(_kept) > 1:
+        oldest = next(iter(_kept))
+        total -= sum(a.nbytes for a in _kept.pop(oldest).values() if isinstance(a, np.ndarray))

@@ -28,6 +28,28 @@ def test_a_second_call_reads_the_cache_and_damage_is_rebuilt(tmp_path, monkeypat
     assert len(calls) == 4 and np.array_equal(again["a"], first["a"])
 
 
+def test_kept_entries_are_read_once_read_only_and_the_oldest_go_first(tmp_path, monkeypatch):
+    from labels import diskcache
+
+    monkeypatch.setenv("SCENEGEN_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(diskcache, "_kept", {})
+    monkeypatch.setattr(diskcache, "KEEP_BYTES", 3 * 8000)
+    reads = []
+    real_read = diskcache.read_arrays
+    monkeypatch.setattr(diskcache, "read_arrays", lambda path: reads.append(path) or real_read(path))
+    build = lambda k: (lambda: {"a": np.full(1000, float(k))})  # noqa: E731  8000 bytes each
+    first = cached_arrays("test", 1, [0.0], build(0), keep=True)  # built (the read finds no file)
+    assert cached_arrays("test", 1, [0.0], build(0), keep=True) is first and len(reads) == 1  # kept: not read again
+    assert not first["a"].flags.writeable
+    assert cached_arrays("test", 1, [0.0], build(0))["a"].flags.writeable and len(reads) == 2  # without keep: the file
+    for k in (1, 2, 3):  # a fourth entry of 8000 bytes is beyond the budget: the oldest, k = 0, goes
+        cached_arrays("test", 1, [float(k)], build(k), keep=True)
+    assert len(diskcache._kept) == 3 and cached_arrays("test", 1, [3.0], build(3), keep=True)["a"][0] == 3.0
+    n = len(reads)
+    again = cached_arrays("test", 1, [0.0], build(0), keep=True)
+    assert len(reads) == n + 1 and again is not first and np.array_equal(again["a"], first["a"])  # read from its file
+
+
 def test_off_and_an_unwritable_folder_only_cost_the_rebuild(tmp_path, monkeypatch):
     monkeypatch.setenv("SCENEGEN_CACHE_DIR", "off")
     n = []
