@@ -39,23 +39,33 @@ class RayCaster:
         frames: Sequence[tuple[trimesh.Trimesh, np.ndarray]] | None = None,
     ) -> None:
         try:
-            from embreex import rtcore_scene
-            from embreex.mesh_construction import TriangleMesh
+            from embreex import rtcore_scene  # noqa: F401  (checked here: the scene is built on first use)
         except ImportError as e:  # pragma: no cover - a declared dependency
             raise ImportError("ray casting needs embreex: pip install embreex") from e
         self.meshes = [meshes] if isinstance(meshes, trimesh.Trimesh) else list(meshes)
-        self.scene = rtcore_scene.EmbreeScene()
-        self._normals = []
-        for m in self.meshes:  # Embree numbers the geometries in the order they are added
-            v = np.ascontiguousarray(m.vertices, dtype=np.float32)
-            f = np.ascontiguousarray(m.faces, dtype=np.int32)
-            TriangleMesh(self.scene, v, f)
-            self._normals.append(np.asarray(m.face_normals, dtype=np.float64).reshape(-1, 3))
         if frames is not None and len(frames) != len(self.meshes):
             raise ValueError(f"RayCaster: {len(frames)} frames for {len(self.meshes)} meshes")
         self._frames = None if frames is None else [(m, np.asarray(T, dtype=np.float64)) for m, T in frames]
+        self._scene = None
+        self._normals: list[np.ndarray] = []
         self._fcl: list | None = None
         self._contains = None
+
+    @property
+    def scene(self):
+        """The Embree scene of :attr:`meshes` (built on the first ray query: the inside and distance tests,
+        all that a camera's free-space test asks, need none)."""
+        if self._scene is None:
+            from embreex import rtcore_scene
+            from embreex.mesh_construction import TriangleMesh
+
+            scene = rtcore_scene.EmbreeScene()
+            for m in self.meshes:  # Embree numbers the geometries in the order they are added
+                v = np.ascontiguousarray(m.vertices, dtype=np.float32)
+                f = np.ascontiguousarray(m.faces, dtype=np.int32)
+                TriangleMesh(scene, v, f)
+            self._scene = scene
+        return self._scene
 
     def _run(self, origins: np.ndarray, directions: np.ndarray) -> dict:
         o = np.ascontiguousarray(np.asarray(origins).reshape(-1, 3), dtype=np.float32)
@@ -78,6 +88,8 @@ class RayCaster:
         hit = prim >= 0
         t = np.where(hit, r["tfar"].astype(np.float64), np.inf)
         normals = np.zeros((len(t), 3))
+        if not self._normals:
+            self._normals = [np.asarray(m.face_normals, dtype=np.float64).reshape(-1, 3) for m in self.meshes]
         for g, face_normals in enumerate(self._normals):
             sel = hit & (geom == g)
             normals[sel] = face_normals[prim[sel]]
