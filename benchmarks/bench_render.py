@@ -65,10 +65,11 @@ def main() -> None:
             t0 = time.perf_counter()
             for c in cams:
                 obs = renderer.render(c)
+                obs.points_world  # the cloud is computed on first access: every frame's, as before
             ones.append((time.perf_counter() - t0) / len(cams))
             t0 = time.perf_counter()
             for obs in renderer.render_many(cams):
-                pass
+                obs.points_world
             fasts.append((time.perf_counter() - t0) / len(cams))
         one, fast = float(np.median(ones)), float(np.median(fasts))
         gl_thread = "on" if renderer.gl_thread else f"off (mesa_glthread={os.environ.get('mesa_glthread')})"

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
 import logging
 import os
 from collections.abc import Iterator
@@ -65,19 +66,24 @@ class Observation:
         camera: the camera.
         depth: ``(H, W)`` float32 depth along the optical axis (m), 0 = no hit.
         mask: ``(H, W)`` int32 instance ids, 0 = background.
-        points_world: ``(N, 3)`` float32 back-projected points of the valid pixels, world frame.
-        point_ids: ``(N,)`` int32 instance id of each point.
-        pixel_index: ``(N,)`` int64 row-major pixel index of each point.
+        point_ids: ``(N,)`` int32 instance id of each pixel with depth (row-major).
+        pixel_index: ``(N,)`` int64 row-major pixel index of each of them.
         rgb: ``(H, W, 3)`` uint8 colour image, if asked for.
+        points_world: ``(N, 3)`` float32 those pixels back-projected, world frame: computed on first access
+            (:func:`render.backproject_pixels`) and kept, so that a caller who needs no cloud (view files store
+            none) does not pay for it.
     """
 
     camera: Camera
     depth: np.ndarray
     mask: np.ndarray
-    points_world: np.ndarray
     point_ids: np.ndarray
     pixel_index: np.ndarray
     rgb: np.ndarray | None = None
+
+    @functools.cached_property
+    def points_world(self) -> np.ndarray:
+        return backproject_pixels(self.pixel_index, self.depth.reshape(-1)[self.pixel_index], self.camera, world=True)
 
     @property
     def points_camera(self) -> np.ndarray:
@@ -451,8 +457,9 @@ class Renderer:
         return (raw, words) if self._pack_invert else (raw[::-1], words[::-1])
 
     def _observation(self, camera: Camera, raw: np.ndarray, words: np.ndarray, image: np.ndarray | None) -> Observation:
-        """Depth, mask and points from :meth:`_read_ids`' buffers. Depth is linearised with pyrender's own
-        float32 formula (each step rounded as its expression rounds it), on the covered pixels only."""
+        """Depth and mask from :meth:`_read_ids`' buffers (the points on demand: :attr:`Observation.points_world`).
+        Depth is linearised with pyrender's own float32 formula (each step rounded as its expression rounds it),
+        on the covered pixels only."""
         h, w = raw.shape
         raw = raw.reshape(-1)
         idx = np.flatnonzero(raw != np.float32(1.0))  # the far plane's value: nothing drawn there
@@ -471,8 +478,7 @@ class Renderer:
         ids = (words.reshape(-1)[idx] & 0xFFFFFF).astype(np.int32, copy=False)
         mask = np.zeros(h * w, dtype=np.int32)
         mask[idx] = ids
-        points = backproject_pixels(idx, z, camera, world=True)
-        return Observation(camera, depth.reshape(h, w), mask.reshape(h, w), points, ids, idx, image)
+        return Observation(camera, depth.reshape(h, w), mask.reshape(h, w), ids, idx, image)
 
     def _rgb(self) -> np.ndarray:
         image, _ = self._renderer.render(self._scene, self._pyrender.RenderFlags.OFFSCREEN)
