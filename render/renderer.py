@@ -236,8 +236,9 @@ class Renderer:
         self._scene = pyrender.Scene(bg_color=[0, 0, 0, 0], ambient_light=[0.35, 0.35, 0.35])
         self._light = self._scene.add(pyrender.DirectionalLight(color=np.ones(3), intensity=3.0), pose=np.eye(4))
         self._cam_node = self._scene.add(pyrender.IntrinsicsCamera(1, 1, 1, 1, 0.05, 10.0), pose=np.eye(4))
-        #: one mesh node per (mesh, colour) drawn so far: (the trimesh, kept so that its id is not reused; node)
-        self._nodes: dict[tuple[int, tuple[float, ...]], tuple[trimesh.Trimesh, object]] = {}
+        #: one mesh node per (mesh, content, colour) drawn so far: (the trimesh, kept so that its id is not reused;
+        #: node)
+        self._nodes: dict[tuple, tuple[trimesh.Trimesh, object]] = {}
         self._place(items)
         self._renderer = None
         #: whether this renderer asked for Mesa's GL thread (:data:`GLTHREAD_ENV`)
@@ -281,8 +282,8 @@ class Renderer:
         """Render ``items`` from now on (the same arguments as the constructor's), in this renderer's context.
 
         The context, its compiled programs and framebuffer stay, and so does every mesh uploaded before
-        (up to :data:`KEEP_MESHES`): a mesh object drawn again with the same colour is not uploaded again. The
-        observations are the same as a new renderer's of ``items``. A dataset worker renders every scene this way.
+        (up to :data:`KEEP_MESHES`): a mesh object drawn again with the same content and colour is not uploaded
+        again (one changed in place is). The observations are the same as a new renderer's of ``items``. A dataset worker renders every scene this way.
 
         Raises:
             ValueError: no items, or duplicate / non-positive ids. RenderError: the renderer is closed.
@@ -302,7 +303,8 @@ class Renderer:
         shown = {}
         colors = encode_ids([int(it.instance_id) for it in items])
         for it, c in zip(items, colors):
-            key = (id(it.mesh), tuple(float(v) for v in it.color))
+            # the mesh object, its content's hash (trimesh's, updated when its arrays change in place) and colour
+            key = (id(it.mesh), hash(it.mesh), tuple(float(v) for v in it.color))
             if key in shown:  # one node draws one instance: the same mesh and colour twice gets a second node
                 key = (*key, len(shown))
             entry = self._nodes.get(key)

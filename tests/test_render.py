@@ -204,6 +204,17 @@ def test_one_renderer_across_scenes_writes_a_new_renderer_s_files(tmp_path, monk
             assert len(shown) == len(sc.objects) and all(n.mesh.is_visible for n in shown)
             hidden = [n for _, n in shared._nodes.values() if n not in shared._seg]
             assert not any(n.mesh.is_visible for n in hidden) and len(shared._nodes) <= max(3, len(sc.objects))
+        moved = sc.objects[1].asset.mesh.copy()  # a mesh changed in place after it was drawn is drawn as it is now
+        item = RenderItem(moved, sc.objects[1].T_world_object, 1)
+        cam = scene_cameras(sc, 1, rng=np.random.default_rng(2))[0]
+        shared.set_items([item])
+        before = shared.render(cam).depth
+        moved.vertices += [0.0, 0.0, 0.05]
+        shared.set_items([item])
+        with Renderer([item]) as fresh:
+            now = fresh.render(cam).depth
+        np.testing.assert_array_equal(shared.render(cam).depth, now)
+        assert not np.array_equal(before, now)  # it did move in the view
         with pytest.raises(ValueError, match="empty"):
             shared.set_items([])
     finally:
