@@ -241,10 +241,13 @@ def _scene_task(job: SceneJob) -> dict:
         from scenegen.app.views import render_views
 
         if not _worker_renderer:
+            import atexit
+
             from render import Renderer
             from scenegen.app.views import render_items
 
             _worker_renderer.append(Renderer(render_items(scene)))
+            atexit.register(_worker_renderer[0].close)  # its GL context released before the interpreter's teardown
         render_views(scene, tmp, spec.views, rng=streams["cameras"], renderer=_worker_renderer[0])
     final = out / "scenes" / name
     if final.exists():
