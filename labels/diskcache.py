@@ -27,7 +27,7 @@ __all__ = ["cache_dir", "cache_path", "cached_arrays", "content_digest", "read_a
 log = logging.getLogger(__name__)
 
 #: the most bytes of entries kept in memory per process (``keep=True``); the oldest go first beyond it
-KEEP_BYTES = 256 * 2**20
+KEEP_BYTES = 64 * 2**20
 _kept: dict[Path, dict[str, np.ndarray]] = {}  # by entry file, oldest first
 
 
