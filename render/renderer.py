@@ -236,8 +236,8 @@ class Renderer:
         self._scene = pyrender.Scene(bg_color=[0, 0, 0, 0], ambient_light=[0.35, 0.35, 0.35])
         self._light = self._scene.add(pyrender.DirectionalLight(color=np.ones(3), intensity=3.0), pose=np.eye(4))
         self._cam_node = self._scene.add(pyrender.IntrinsicsCamera(1, 1, 1, 1, 0.05, 10.0), pose=np.eye(4))
-        #: one mesh node per (mesh, content, colour) drawn so far: (the trimesh, kept so that its id is not reused;
-        #: node)
+        #: one mesh node per (mesh, content, k-th use in one set of items) drawn so far: (the trimesh, kept so
+        #: that its id is not reused; node)
         self._nodes: dict[tuple, tuple[trimesh.Trimesh, object]] = {}
         self._place(items)
         self._renderer = None
@@ -282,8 +282,8 @@ class Renderer:
         """Render ``items`` from now on (the same arguments as the constructor's), in this renderer's context.
 
         The context, its compiled programs and framebuffer stay, and so does every mesh uploaded before
-        (up to :data:`KEEP_MESHES`): a mesh object drawn again with the same content and colour is not uploaded
-        again (one changed in place is). The observations are the same as a new renderer's of ``items``. A dataset worker renders every scene this way.
+        (up to :data:`KEEP_MESHES`): a mesh object drawn again, in any colour, is not uploaded again (one changed
+        in place is). The observations are the same as a new renderer's of ``items``. A dataset worker renders every scene this way.
 
         Raises:
             ValueError: no items, or duplicate / non-positive ids. RenderError: the renderer is closed.
@@ -296,17 +296,19 @@ class Renderer:
         self._prepare_ids_pass()
 
     def _place(self, items: list[RenderItem]) -> None:
-        """Show ``items`` in the pyrender scene: each at its pose in its node (made on first use), every other
-        node hidden; nodes beyond :data:`KEEP_MESHES` that are not shown are removed (pyrender then frees their
-        buffers)."""
+        """Show ``items`` in the pyrender scene: the k-th item of a mesh in the k-th node made for that mesh
+        (made on first use), at its pose and in its colour; every other node hidden. Nodes beyond
+        :data:`KEEP_MESHES` that are not shown are removed (pyrender then frees their buffers)."""
         pyrender, scene = self._pyrender, self._scene
         shown = {}
+        uses: dict[tuple, int] = {}
         colors = encode_ids([int(it.instance_id) for it in items])
         for it, c in zip(items, colors):
-            # the mesh object, its content's hash (trimesh's, updated when its arrays change in place) and colour
-            key = (id(it.mesh), hash(it.mesh), tuple(float(v) for v in it.color))
-            if key in shown:  # one node draws one instance: the same mesh and colour twice gets a second node
-                key = (*key, len(shown))
+            # the mesh object and its content's hash (trimesh's, updated when its arrays change in place), then
+            # which use of that mesh in these items: one node draws one instance
+            mesh_key = (id(it.mesh), hash(it.mesh))
+            key = (*mesh_key, uses.get(mesh_key, 0))
+            uses[mesh_key] = key[-1] + 1
             entry = self._nodes.get(key)
             if entry is None:
                 pm = pyrender.Mesh.from_trimesh(
@@ -318,6 +320,8 @@ class Renderer:
                 entry = self._nodes[key] = (it.mesh, scene.add(pm, pose=np.asarray(it.T_world_object, dtype=np.float64)))
             else:
                 scene.set_pose(entry[1], np.asarray(it.T_world_object, dtype=np.float64))
+                for prim in entry[1].mesh.primitives:  # a uniform: drawn in the new colour without an upload
+                    prim.material.baseColorFactor = [*it.color, 1.0]
             shown[key] = (entry[1], c)
         for key, (_, node) in list(self._nodes.items()):
             if key not in shown:

@@ -204,9 +204,22 @@ def test_one_renderer_across_scenes_writes_a_new_renderer_s_files(tmp_path, monk
             assert len(shown) == len(sc.objects) and all(n.mesh.is_visible for n in shown)
             hidden = [n for _, n in shared._nodes.values() if n not in shared._seg]
             assert not any(n.mesh.is_visible for n in hidden) and len(shared._nodes) <= max(3, len(sc.objects))
+        import dataclasses as dc
+
+        # the same meshes in other colours (a mesh's node is reused, its colour set anew) and twice over
+        recoloured = [dc.replace(it, color=(0.9, 0.2 + 0.1 * k, 0.1)) for k, it in enumerate(render_items(sc))]
+        twice = recoloured + [dc.replace(recoloured[-1], instance_id=len(recoloured) + 1, color=(0.1, 0.1, 0.9),
+                                         T_world_object=np.array([[1, 0, 0, 0.15], [0, 1, 0, 0.1], [0, 0, 1, 0], [0, 0, 0, 1.0]]) @ recoloured[-1].T_world_object)]
+        cam = scene_cameras(sc, 1, rng=np.random.default_rng(2))[0]
+        for items in (recoloured, twice):
+            shared.set_items(items)
+            got = shared.render(cam, rgb=True)
+            with Renderer(items) as fresh:
+                want = fresh.render(cam, rgb=True)
+            np.testing.assert_array_equal(got.rgb, want.rgb)
+            np.testing.assert_array_equal(got.mask, want.mask)
         moved = sc.objects[1].asset.mesh.copy()  # a mesh changed in place after it was drawn is drawn as it is now
         item = RenderItem(moved, sc.objects[1].T_world_object, 1)
-        cam = scene_cameras(sc, 1, rng=np.random.default_rng(2))[0]
         shared.set_items([item])
         before = shared.render(cam).depth
         moved.vertices += [0.0, 0.0, 0.05]

@@ -205,8 +205,8 @@ def build_scene(
 
     Args:
         grasp_cache: optional dict (source, scale, ...) -> GraspSet reused across scenes of one process.
-        asset_cache: optional dict of loaded assets (with their cached stable poses and BVHs) reused
-            across scenes of one process.
+        asset_cache: optional dict of loaded assets, the support's included (with their cached stable poses
+            and BVHs), reused across scenes of one process.
         cull_worker: a :class:`labels.cull_worker.CullWorker` started earlier, to cull the scene's grasps in.
     """
     streams = scene_streams(request.seed)
@@ -216,7 +216,12 @@ def build_scene(
     if request.sample_grasps and cull_worker is not None:
         cull_worker.offer_hand(panda(request.hand))  # read there while this process loads and places
     o = request.object_options  # its mesh checks' flags go for the support too (a table with separate legs)
-    support = load_asset(request.support, scale=request.support_scale, repair=o.repair, keep_largest=o.keep_largest)
+    support_key = ("support", request.support, request.support_scale, o.repair, o.keep_largest)
+    support = None if asset_cache is None else asset_cache.get(support_key)
+    if support is None:  # loaded once per process where assets are cached: the same mesh object every scene
+        support = load_asset(request.support, scale=request.support_scale, repair=o.repair, keep_largest=o.keep_largest)
+        if asset_cache is not None:
+            asset_cache[support_key] = support
     objects = _load_objects(request, rng_objects, asset_cache)
     if progress:
         progress(f"placing {len(objects)} objects")
